@@ -1,1 +1,115 @@
-"""Pure-JAX ports of MAAC's particle tasks (filled in by the env issue)."""
+"""Pure-JAX ports of MAAC's particle tasks, step-for-step equal to the original code.
+
+Usage::
+
+    import envs_jax
+    env = envs_jax.make("co_comm")                 # or "rover_tower", "co_tc"
+    obs, state = env.reset(key)                    # obs [N, D] zero-padded
+    obs, state, rewards, done, info = env.step(key, state, actions)   # actions int [N]
+    obs, state, rewards, done, info = envs_jax.step_autoreset(env, key, state, actions)
+
+See ``docs/envs.md`` for the observation layouts, the state constructors and the parity
+checker (``python -m envs_jax.parity FILE.npz ...``).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from envs_jax.base import ParticleEnv
+from envs_jax.co_comm import CoComm, CoCommState
+
+__all__ = [
+    "ParticleEnv",
+    "CoComm",
+    "CoCommState",
+    "TASKS",
+    "make",
+    "step_autoreset",
+    "render",
+    "rollout_gif",
+]
+
+
+def _registry() -> dict[str, type]:
+    tasks: dict[str, type] = {"co_comm": CoComm}
+    try:
+        from envs_jax.rover_tower import RoverTower
+
+        tasks["rover_tower"] = RoverTower
+    except ImportError:  # pragma: no cover - during development only
+        pass
+    try:
+        from envs_jax.co_tc import CoTC
+
+        tasks["co_tc"] = CoTC
+    except ImportError:  # pragma: no cover
+        pass
+    return tasks
+
+
+TASKS = _registry()
+OVERRIDES = ("episode_length",)
+
+
+def make(name: str, **overrides) -> ParticleEnv:
+    """Build a task by name.
+
+    Args:
+      name: one of ``"co_comm"``, ``"rover_tower"``, ``"co_tc"``.
+      **overrides: ``episode_length`` (positive int; defaults 25 / 25 / 100).
+    Returns:
+      An immutable, hashable env object with static metadata and pure ``reset``/``step``.
+    """
+    if not isinstance(name, str) or name not in TASKS:
+        raise ValueError(f"unknown task {name!r}; accepted: {sorted(TASKS)}")
+    cls = TASKS[name]
+    unknown = sorted(set(overrides) - set(OVERRIDES))
+    if unknown:
+        raise ValueError(f"make({name!r}): unknown override(s) {unknown}; accepted: {OVERRIDES}")
+    length = overrides.get("episode_length", cls.default_episode_length)
+    if isinstance(length, bool) or not isinstance(length, int):
+        raise TypeError(
+            f"make({name!r}): episode_length must be a positive int, got "
+            f"{type(length).__name__} {length!r}"
+        )
+    if length <= 0:
+        raise ValueError(f"make({name!r}): episode_length must be a positive int, got {length}")
+    return cls(episode_length=int(length))
+
+
+def step_autoreset(env: ParticleEnv, key: jax.Array, state, actions: jax.Array):
+    """``env.step`` with automatic reset at the time limit.
+
+    When ``done``, the returned obs/state come from ``env.reset``; ``info["next_obs"]`` is
+    always the true next observation [N, D] returned by the step (before any reset), which
+    the learner bootstraps from (time-limit cuts are not terminal).
+
+    The same key drives the step and the reset: when ``done`` the stepped state is
+    discarded, otherwise the reset is, so the two never share randomness that survives.
+
+    Returns:
+      obs [N, D], state, rewards [N], done [] bool, info with ``terminated`` and ``next_obs``.
+    """
+    obs, next_state, rewards, done, info = env.step(key, state, actions)
+    obs_reset, state_reset = env.reset(key)
+    new_state = jax.tree.map(lambda r, s: jnp.where(done, r, s), state_reset, next_state)
+    new_obs = jnp.where(done, obs_reset, obs)
+    info = dict(info)
+    info["next_obs"] = obs
+    return new_obs, new_state, rewards, done, info
+
+
+def render(env: ParticleEnv, state, size: int = 400):
+    """RGB image [size, size, 3] uint8 of one (unbatched) state; see ``envs_jax.render``."""
+    from envs_jax.render import render as _render
+
+    return _render(env, state, size=size)
+
+
+def rollout_gif(env: ParticleEnv, states, path: str, size: int = 300, fps: int = 8) -> str:
+    """Write a GIF of a sequence of states (list, or a state with a leading time axis)."""
+    from envs_jax.render import rollout_gif as _gif
+
+    return _gif(env, states, path, size=size, fps=fps)
