@@ -19,11 +19,14 @@ import jax.numpy as jnp
 
 from envs_jax.base import ParticleEnv
 from envs_jax.co_comm import CoComm, CoCommState
+from envs_jax.rover_tower import RoverTower, RoverTowerState
 
 __all__ = [
     "ParticleEnv",
     "CoComm",
     "CoCommState",
+    "RoverTower",
+    "RoverTowerState",
     "TASKS",
     "make",
     "step_autoreset",
@@ -33,13 +36,7 @@ __all__ = [
 
 
 def _registry() -> dict[str, type]:
-    tasks: dict[str, type] = {"co_comm": CoComm}
-    try:
-        from envs_jax.rover_tower import RoverTower
-
-        tasks["rover_tower"] = RoverTower
-    except ImportError:  # pragma: no cover - during development only
-        pass
+    tasks: dict[str, type] = {"co_comm": CoComm, "rover_tower": RoverTower}
     try:
         from envs_jax.co_tc import CoTC
 
