@@ -1,0 +1,124 @@
+"""orbax checkpoints of the complete training state, with a JSON sidecar.
+
+Layout: ``<run>/checkpoints/<iteration>/{state,meta}``. ``state`` is the whole `TrainState`
+(learner parameters, optimiser states, replay buffers, RNG keys, counters) of all runs;
+``meta`` holds the config fingerprint, the metric rows logged so far and the wall time.
+Saves are synchronous and atomic (orbax writes a temporary directory and renames it when
+complete); the newest ``keep`` checkpoints are kept.
+
+Errors raise `CheckpointError` with one line naming the directory and what to do; a failed
+restore never deletes or rewrites any checkpoint.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+
+import jax
+import orbax.checkpoint as ocp
+
+
+class CheckpointError(RuntimeError):
+    """A missing, corrupt or incompatible checkpoint (one-line message)."""
+
+
+def ckpt_dir(run_dir: str) -> str:
+    return os.path.abspath(os.path.join(run_dir, "checkpoints"))
+
+
+def manager(run_dir: str, keep: int = 3, read_only: bool = False) -> ocp.CheckpointManager:
+    opts = ocp.CheckpointManagerOptions(
+        max_to_keep=keep, create=not read_only, enable_async_checkpointing=False,
+        read_only=read_only, cleanup_tmp_directories=False)
+    return ocp.CheckpointManager(ckpt_dir(run_dir), options=opts, item_names=("state", "meta"))
+
+
+def fingerprint(cfg_dict: dict, learner_cfg: dict, env_spec) -> dict:
+    """What must match for a checkpoint to be restorable into a program."""
+    keys = ("env", "algo", "seeds", "seed", "n_envs", "episode_length", "steps_per_update",
+            "num_updates", "sweep", "algo_overrides")
+    fp = {k: cfg_dict.get(k) for k in keys}
+    fp["learner"] = learner_cfg
+    fp["obs_dims"] = list(env_spec.obs_dims)
+    fp["action_dims"] = list(env_spec.action_dims)
+    return json.loads(json.dumps(fp, default=str))
+
+
+def save(mngr: ocp.CheckpointManager, step: int, state, meta: dict) -> None:
+    mngr.save(step, args=ocp.args.Composite(state=ocp.args.StandardSave(state),
+                                            meta=ocp.args.JsonSave(meta)), force=True)
+    mngr.wait_until_finished()
+
+
+def steps(run_dir: str) -> list[int]:
+    d = ckpt_dir(run_dir)
+    if not os.path.isdir(d):
+        return []
+    return sorted(int(n) for n in os.listdir(d) if n.isdigit())
+
+
+def restore(run_dir: str, abstract_state, expect_fp: dict, step: int | None = None):
+    """Restore (state, meta) of `step` (default: the latest).
+
+    Raises CheckpointError when there is none, when it cannot be read, or when its
+    fingerprint (env, algo, K, sizes, ...) differs from `expect_fp`.
+    """
+    available = steps(run_dir)
+    if not available:
+        raise CheckpointError(f"resume: no checkpoint under {ckpt_dir(run_dir)}")
+    if step is None or step < 0:
+        step = available[-1]
+    if step not in available:
+        raise CheckpointError(f"resume_step={step}: not found under {ckpt_dir(run_dir)}; "
+                              f"available: {available}")
+    others = [s for s in available if s != step]
+    hint = (f"; the other checkpoints {others} are untouched (choose one with resume_step=N)"
+            if others else "")
+    path = os.path.join(ckpt_dir(run_dir), str(step))
+    try:
+        import logging
+
+        logging.getLogger("absl").setLevel(logging.ERROR)  # read-only manager chatter
+        mngr = manager(run_dir, read_only=True)
+        meta = mngr.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
+    except Exception as e:  # orbax raises many types for unreadable files
+        raise CheckpointError(f"resume: checkpoint {path} is corrupt or unreadable "
+                              f"({type(e).__name__}: {_short(e)}){hint}") from None
+    fp = meta.get("fingerprint") if isinstance(meta, dict) else None
+    if fp != expect_fp:
+        diff = _diff(fp or {}, expect_fp)
+        raise CheckpointError(f"resume: checkpoint {path} is incompatible with this run "
+                              f"({diff}){hint}")
+    try:
+        restored = mngr.restore(step, args=ocp.args.Composite(
+            state=ocp.args.StandardRestore(abstract_state)))["state"]
+    except Exception as e:
+        raise CheckpointError(f"resume: checkpoint {path} is corrupt or does not match the "
+                              f"program ({type(e).__name__}: {_short(e)}){hint}") from None
+    leaves_ok = all(
+        a.shape == b.shape and a.dtype == b.dtype
+        for a, b in zip(jax.tree.leaves(restored), jax.tree.leaves(abstract_state), strict=True))
+    if not leaves_ok:
+        raise CheckpointError(f"resume: checkpoint {path} has arrays of other shapes{hint}")
+    return restored, meta, step
+
+
+def _short(e: BaseException, n: int = 160) -> str:
+    s = " ".join(str(e).split())
+    return s if len(s) <= n else s[: n - 3] + "..."
+
+
+def _diff(a: dict, b: dict) -> str:
+    keys = sorted(set(a) | set(b))
+    parts = []
+    for k in keys:
+        if a.get(k) != b.get(k):
+            va, vb = a.get(k), b.get(k)
+            if isinstance(va, dict) and isinstance(vb, dict):
+                sub = [f"{k}.{kk}: checkpoint {va.get(kk)!r} vs run {vb.get(kk)!r}"
+                       for kk in sorted(set(va) | set(vb)) if va.get(kk) != vb.get(kk)]
+                parts += sub
+            else:
+                parts.append(f"{k}: checkpoint {va!r} vs run {vb!r}")
+    return "; ".join(parts[:3]) + (" ..." if len(parts) > 3 else "")

@@ -1,0 +1,211 @@
+"""Run-directory outputs: `metrics.csv` rows, `summary.json` statistics, `curves.png`.
+
+Definitions (also in docs/metrics.md):
+
+* `reward_per_step` of a logging row = mean over agents, over the E parallel episodes of
+  one iteration and over their T steps of the raw reward (MAAC's logged per-step mean,
+  averaged over agents; the paper's online r_avg quantity).
+* per seed: `r_avg` = mean of `reward_per_step` over the rows of the final 10% of the
+  logged episodes (at least one row); `r_std` = std (ddof 0) of the same rows;
+  `ep_converged` (#Ep) = the first logged episode at which the moving average of
+  `reward_per_step` (window = the final-10% row count) reaches
+  `r_first + 0.9 * (r_avg - r_first)`, with `r_first` the mean of the first 10% of rows.
+* across seeds: `r_avg` = mean of the per-seed r_avg, `r_std` = std (ddof 0) over seeds of
+  the per-seed r_avg, `r_std_within` = mean of the per-seed r_std, `ep_converged` = median.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+
+import numpy as np
+
+BASE_COLUMNS = ("seed", "point", "episode", "env_steps", "updates", "reward_per_step")
+
+
+def columns(agent_names, metric_names, sweep_names=()) -> list[str]:
+    return (list(BASE_COLUMNS[:2]) + [f"sweep.{n}" for n in sweep_names]
+            + list(BASE_COLUMNS[2:]) + [f"reward.{a}" for a in agent_names]
+            + list(metric_names) + ["wall_s"])
+
+
+def chunk_rows(logs: dict, *, first_iteration: int, n_envs: int, seeds: list[int],
+               points: list[dict], agent_names, metric_names, wall_s: float) -> list[dict]:
+    """Rows of one chunk. logs: agent_reward [I, R, N], metrics [I, R, M], t [I], updates [I]."""
+    ar = np.asarray(logs["agent_reward"], np.float64)
+    mt = np.asarray(logs["metrics"], np.float64)
+    ts = np.asarray(logs["t"])
+    up = np.asarray(logs["updates"])
+    I, R, _ = ar.shape
+    per_point = R // len(points)
+    rows = []
+    for i in range(I):
+        for r in range(R):
+            row = {"seed": seeds[r], "point": r // per_point}
+            for k, v in points[r // per_point].items():
+                row[f"sweep.{k}"] = v
+            row["episode"] = (first_iteration + i + 1) * n_envs
+            row["env_steps"] = int(ts[i])
+            row["updates"] = int(up[i])
+            row["reward_per_step"] = float(ar[i, r].mean())
+            for a, name in enumerate(agent_names):
+                row[f"reward.{name}"] = float(ar[i, r, a])
+            for m, name in enumerate(metric_names):
+                row[name] = float(mt[i, r, m])
+            row["wall_s"] = round(float(wall_s), 3)
+            rows.append(row)
+    return rows
+
+
+def write_csv(path: str, rows: list[dict], cols: list[str]) -> None:
+    tmp = path + ".tmp"
+    with open(tmp, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=cols, extrasaction="ignore")
+        w.writeheader()
+        for row in rows:
+            w.writerow({k: _fmt(row.get(k, "")) for k in cols})
+    os.replace(tmp, path)
+
+
+def append_csv(path: str, rows: list[dict], cols: list[str]) -> None:
+    new = not os.path.exists(path)
+    with open(path, "a", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=cols, extrasaction="ignore")
+        if new:
+            w.writeheader()
+        for row in rows:
+            w.writerow({k: _fmt(row.get(k, "")) for k in cols})
+
+
+def _fmt(v):
+    if isinstance(v, float):
+        return "nan" if math.isnan(v) else repr(v)
+    return v
+
+
+def read_csv(path: str) -> list[dict]:
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    for row in rows:
+        for k, v in row.items():
+            try:
+                row[k] = int(v) if k in ("seed", "point", "episode", "env_steps", "updates") \
+                    else float(v)
+            except (TypeError, ValueError):
+                pass
+    return rows
+
+
+# ---------------------------------------------------------------------------- summary
+def curve(rows: list[dict], seed, point: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    sel = [r for r in rows if r["seed"] == seed and r["point"] == point]
+    sel.sort(key=lambda r: r["episode"])
+    return (np.array([r["episode"] for r in sel]),
+            np.array([r["reward_per_step"] for r in sel], np.float64))
+
+
+def seed_stats(ep: np.ndarray, rew: np.ndarray, final_fraction: float = 0.1) -> dict:
+    """r_avg / r_std over the final `final_fraction` of rows and the #Ep estimate."""
+    n = len(rew)
+    if n == 0:
+        return {"r_avg": math.nan, "r_std": math.nan, "ep_converged": None, "episodes": 0}
+    k = max(1, int(math.ceil(final_fraction * n)))
+    tail = rew[-k:]
+    r_avg = float(tail.mean())
+    r_first = float(rew[:k].mean())
+    thr = r_first + 0.9 * (r_avg - r_first)
+    ma = np.convolve(rew, np.ones(k) / k, mode="valid")  # ma[j] = mean(rew[j:j+k])
+    hit = np.nonzero(ma >= thr - 1e-12)[0]
+    ep_conv = int(ep[hit[0] + k - 1]) if len(hit) else None
+    return {"r_avg": r_avg, "r_std": float(tail.std()), "ep_converged": ep_conv,
+            "episodes": int(ep[-1]), "final_rows": k,
+            "final_episodes": [int(ep[-k]), int(ep[-1])]}
+
+
+def summarize(rows: list[dict], seeds: list[int], points: list[dict]) -> dict:
+    """summary.json content: per point, per seed and across seeds."""
+    out = {"definitions": "see docs/metrics.md", "points": []}
+    uniq = list(dict.fromkeys(seeds))
+    for p, point in enumerate(points):
+        per = {}
+        for s in uniq:
+            ep, rew = curve(rows, s, p)
+            per[str(s)] = seed_stats(ep, rew)
+        avgs = np.array([v["r_avg"] for v in per.values()], np.float64)
+        stds = np.array([v["r_std"] for v in per.values()], np.float64)
+        conv = [v["ep_converged"] for v in per.values() if v["ep_converged"] is not None]
+        out["points"].append({
+            "point": p, "sweep": point, "per_seed": per,
+            "across_seeds": {
+                "n_seeds": len(per),
+                "r_avg": float(np.mean(avgs)),
+                "r_std": float(np.std(avgs)),
+                "r_std_within": float(np.mean(stds)),
+                "ep_converged": float(np.median(conv)) if conv else None,
+            },
+        })
+    first = out["points"][0]["across_seeds"]
+    out.update({"r_avg": first["r_avg"], "r_std": first["r_std"],
+                "ep_converged": first["ep_converged"]})
+    return out
+
+
+def write_json(path: str, obj) -> None:
+    tmp = path + ".tmp"
+    with open(tmp, "w") as f:
+        json.dump(obj, f, indent=2, sort_keys=False, default=_json_default)
+        f.write("\n")
+    os.replace(tmp, path)
+
+
+def _json_default(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, tuple | set):
+        return list(o)
+    return str(o)
+
+
+# ------------------------------------------------------------------------------- plots
+def smooth(y: np.ndarray, w: int) -> np.ndarray:
+    if w <= 1 or len(y) < w:
+        return y
+    c = np.cumsum(np.insert(y, 0, 0.0))
+    head = c[1:w] / np.arange(1, w)
+    return np.concatenate([head, (c[w:] - c[:-w]) / w])
+
+
+def plot_curves(path: str, groups: dict[str, list[tuple[np.ndarray, np.ndarray]]],
+                title: str = "", smooth_window: int | None = None) -> None:
+    """Learning curves: for each label, mean +- std over its seeds' (episode, reward) curves."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.2), dpi=110)
+    for label, curves in groups.items():
+        if not curves:
+            continue
+        n = min(len(c[1]) for c in curves)
+        if n == 0:
+            continue
+        ep = curves[0][0][:n]
+        w = smooth_window or max(1, n // 50)
+        ys = np.stack([smooth(c[1][:n], w) for c in curves])
+        m, s = ys.mean(0), ys.std(0)
+        line, = ax.plot(ep, m, label=f"{label} (n={len(curves)})", lw=1.5)
+        ax.fill_between(ep, m - s, m + s, color=line.get_color(), alpha=0.2, lw=0)
+    ax.set_xlabel("episode")
+    ax.set_ylabel("per-step reward (online, mean over agents)")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    tmp = path + ".tmp.png"
+    fig.savefig(tmp)
+    plt.close(fig)
+    os.replace(tmp, path)

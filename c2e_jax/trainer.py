@@ -1,0 +1,210 @@
+"""The jitted training program: rollouts, replay and updates in one `lax.scan` per chunk.
+
+`make_train(cfg)` returns a `Trainer` with
+
+* `init(cfg) -> TrainState`: R = (#sweep points x seeds) independent runs, stacked on a
+  leading run axis (learner state, replay buffer, RNG key per run);
+* `run_chunk(state, n_iters) -> (state, logs)`: jitted, `n_iters` outer iterations.
+
+One outer iteration is MAAC's loop body (spec §5.2): reset the E envs, then for T steps
+sample every agent's action from its current stochastic policy, step the envs, store the
+E transitions (with their true next observations), `t += E`, and whenever
+`size >= batch_size and t % steps_per_update < E` run `num_updates` updates (sample a batch,
+`learner.update_step`). E episodes finish per iteration, so episode counts match MAAC's.
+
+The schedule counters (`t`, `iteration`, `updates`) are shared by all runs and kept outside
+the vmapped part: the update test is then an unbatched predicate and `lax.cond` stays a real
+branch (a batched predicate would turn into a select that runs the updates on every step).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+
+from c2e_jax import replay
+from c2e_jax.cli import TrainConfig
+from c2e_jax.types import EnvSpec
+
+METRIC_NAMES = (
+    "critic_loss", "policy_loss", "infonce_loss", "infonce_acc", "q_mean", "q_ensemble_std",
+    "entropy", "critic_grad_norm", "policy_grad_norm",
+)
+
+
+@flax.struct.dataclass
+class RunState:
+    """State of one run (leading axis R when stacked)."""
+
+    learner: Any
+    buffer: replay.ReplayBuffer
+    key: jax.Array  # [2] uint32 raw PRNG key
+
+
+@flax.struct.dataclass
+class TrainState:
+    runs: RunState
+    t: jax.Array          # [] int32, env transitions per run so far (MAAC's t)
+    iteration: jax.Array  # [] int32, outer iterations done (episodes = iteration * E)
+    updates: jax.Array    # [] int32, gradient updates per run so far
+
+
+@dataclasses.dataclass(frozen=True)
+class Trainer:
+    cfg: TrainConfig
+    env: Any
+    learner: Any           # module-like: init, update_step, act, default_hparams
+    lcfg: Any              # learner config
+    spec: EnvSpec
+    init: Any              # () -> TrainState
+    run_chunk: Any         # (TrainState, n_iters: static int) -> (TrainState, logs)
+
+    @property
+    def num_runs(self) -> int:
+        return self.cfg.num_runs
+
+
+def run_seeds(cfg: TrainConfig) -> list[int]:
+    """Seed value of every run r (point-major, seed-minor): seed + (r mod seeds)."""
+    return [cfg.seed + s for _ in cfg.sweep_points for s in range(cfg.seeds)]
+
+
+def make_env(cfg: TrainConfig):
+    import envs_jax
+
+    return envs_jax.make(cfg.env, episode_length=cfg.T)
+
+
+def stacked_hparams(cfg: TrainConfig, learner, lcfg):
+    """HParams with a leading run axis [R] (sweep values repeated over seeds), or None."""
+    if not cfg.sweep:
+        return None
+    base = learner.default_hparams(lcfg)
+    hps = []
+    for point in cfg.sweep_points:
+        hp = base.replace(**{k: jnp.asarray(v, jnp.float32) for k, v in point.items()})
+        hps += [hp] * cfg.seeds
+    return jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *hps)
+
+
+def make_train(cfg: TrainConfig, env=None, learner=None) -> Trainer:
+    """Build the pure training program for `cfg` (env and learner injectable for tests)."""
+    if env is None:
+        env = make_env(cfg)
+    if learner is None:
+        from c2e_jax import learner as learner_mod
+
+        learner = learner_mod
+    lcfg = cfg.learner_config()
+    spec = EnvSpec.from_env(env)
+    N, D = spec.num_agents, spec.max_obs_dim
+    E, T = cfg.n_envs, int(env.episode_length)
+    C = cfg.capacity
+    B = int(lcfg.batch_size)
+    spu, nup = cfg.steps_per_update, cfg.num_updates
+    R = cfg.num_runs
+    seeds = run_seeds(cfg)
+
+    def init() -> TrainState:
+        keys = jnp.stack([jax.random.PRNGKey(s) for s in seeds])          # [R, 2]
+        init_keys, run_keys = jax.vmap(lambda k: jax.random.split(k))(keys).transpose(1, 0, 2)
+        hps = stacked_hparams(cfg, learner, lcfg)
+        if hps is None:
+            ls = jax.vmap(lambda k: learner.init(k, lcfg, spec))(init_keys)
+        else:
+            ls = jax.vmap(lambda k, h: learner.init(k, lcfg, spec, h))(init_keys, hps)
+        buf = jax.vmap(lambda _: replay.init(C, N, D))(jnp.arange(R))
+        runs = RunState(learner=ls, buffer=buf, key=run_keys)
+        z = jnp.zeros((), jnp.int32)
+        return TrainState(runs=runs, t=z, iteration=z, updates=z)
+
+    # ------------------------------------------------------------- per-run pieces
+    def reset_envs(run: RunState):
+        key, k = jax.random.split(run.key)
+        obs, es = jax.vmap(env.reset)(jax.random.split(k, E))            # [E, N, D]
+        return run.replace(key=key), obs, es
+
+    def env_step(run: RunState, obs, es):
+        key, ka, ks = jax.random.split(run.key, 3)
+        actions = learner.act(run.learner, obs, ka, True)                # [E, N]
+        nobs, es, rew, _done, _info = jax.vmap(env.step)(jax.random.split(ks, E), es, actions)
+        buf = replay.add(run.buffer, obs, actions, rew, nobs)
+        return run.replace(key=key, buffer=buf), nobs, es, rew.astype(jnp.float32)
+
+    def update_cycle(ls, key, buf: replay.ReplayBuffer):
+        """`num_updates` updates of one run; returns (learner, key, summed metrics [M])."""
+        stats = replay.reward_stats(buf)
+
+        def one(carry, _):
+            ls, key = carry
+            key, kb, ku = jax.random.split(key, 3)
+            batch = replay.sample(buf, kb, B, stats)
+            ls, m = learner.update_step(ls, batch, ku)
+            vals = [jnp.asarray(m[n], jnp.float32) if n in m else jnp.float32(jnp.nan)
+                    for n in METRIC_NAMES]
+            return (ls, key), jnp.stack(vals)
+
+        (ls, key), ms = jax.lax.scan(one, (ls, key), None, length=nup)
+        return ls, key, ms.sum(0)
+
+    n_metrics = len(METRIC_NAMES)
+
+    # ------------------------------------------------------------------ the chunk
+    def iteration(carry, _):
+        runs, t, upd = carry
+        runs, obs, es = jax.vmap(reset_envs)(runs)
+
+        def step(c, _):
+            runs, obs, es, t, upd, msum, mcnt = c
+            runs, obs, es, rew = jax.vmap(env_step)(runs, obs, es)      # rew [R, E, N]
+            t = t + E
+            do = (jnp.minimum(t, C) >= B) & (t % spu < E)
+
+            # only the (small) learner state and keys pass through the cond; the buffer is
+            # a read-only operand, so the branch never copies it
+            def yes(lk):
+                return jax.vmap(update_cycle)(lk[0], lk[1], runs.buffer)
+
+            def no(lk):
+                return lk[0], lk[1], jnp.zeros((R, n_metrics), jnp.float32)
+
+            ls, keys, m = jax.lax.cond(do, yes, no, (runs.learner, runs.key))
+            runs = runs.replace(learner=ls, key=keys)
+            k = jnp.where(do, nup, 0).astype(jnp.int32)
+            return (runs, obs, es, t, upd + k, msum + m, mcnt + k), rew
+
+        c0 = (runs, obs, es, t, upd, jnp.zeros((R, n_metrics), jnp.float32),
+              jnp.zeros((), jnp.int32))
+        (runs, _, _, t, upd, msum, mcnt), rews = jax.lax.scan(step, c0, None, length=T)
+        per_agent = rews.mean(axis=(0, 2))                                # [R, N]
+        metrics = jnp.where(mcnt > 0, msum / jnp.maximum(mcnt, 1), jnp.nan)  # [R, M]
+        log = {"agent_reward": per_agent, "metrics": metrics, "t": t, "updates": upd}
+        return (runs, t, upd), log
+
+    def run_chunk_fn(state: TrainState, n_iters: int):
+        (runs, t, upd), logs = jax.lax.scan(
+            iteration, (state.runs, state.t, state.updates), None, length=n_iters)
+        new = TrainState(runs=runs, t=t, iteration=state.iteration + n_iters, updates=upd)
+        return new, logs
+
+    run_chunk = jax.jit(run_chunk_fn, static_argnums=1, donate_argnums=0)
+    return Trainer(cfg=cfg, env=env, learner=learner, lcfg=lcfg, spec=spec, init=jax.jit(init),
+                   run_chunk=run_chunk)
+
+
+def schedule(total_transitions: int, n_envs: int, batch_size: int, steps_per_update: int,
+             num_updates: int, capacity: int | None = None) -> list[int]:
+    """Python reference of MAAC's schedule: the values of t at which a cycle runs."""
+    cap = capacity or math.inf
+    out = []
+    t = 0
+    while t + n_envs <= total_transitions:
+        t += n_envs
+        if min(t, cap) >= batch_size and t % steps_per_update < n_envs:
+            out.append(t)
+    return out
