@@ -1,0 +1,169 @@
+"""The loss terms of C2E-MARL, one named function per equation (pure, shape-documented).
+
+Shapes: K members, N agents, B samples, A padded actions, Bc contrastive batch.
+"""
+
+from __future__ import annotations
+
+import chex
+import jax
+import jax.numpy as jnp
+
+# ----------------------------------------------------------------------------- rewards
+
+
+def standardise_rewards(rewards: jax.Array, mean: jax.Array, std: jax.Array) -> jax.Array:
+    """MAAC's reward standardisation with whole-buffer statistics (spec 5.3).
+
+    rewards [B, N], mean/std [N] -> (r - mean) / std [B, N]. A zero std (constant rewards so
+    far) divides by 1 instead of producing inf (MAAC has no epsilon; that case is degenerate).
+    """
+    safe = jnp.where(std > 0, std, 1.0)
+    return (rewards - mean) / safe
+
+
+# ----------------------------------------------------------------------------- Eq. 8
+
+
+def candidate_mask(key: jax.Array, num_members: int, num_agents: int, num_candidates: int):
+    """Random candidate sets C_i, one per agent, drawn uniformly without replacement.
+
+    Returns a [K, N] bool mask, True where member k is in C_i (exactly num_candidates per agent).
+    """
+    u = jax.random.uniform(key, (num_agents, num_members))
+    rank = jnp.argsort(jnp.argsort(u, axis=-1), axis=-1)
+    return (rank < num_candidates).T
+
+
+def reduce_ensemble_target(q_next: jax.Array, mode: str, cand: jax.Array | None = None):
+    """Combine the K target members' Q(o', a') into one value per agent and sample.
+
+    Args:
+      q_next: [K, N, B] target-critic values of the sampled next actions.
+      mode: "random_min" (min over C_i, Eq. 8), "min" (over all K), "mean" (over all K).
+      cand: [K, N] candidate mask (random_min only).
+    Returns: [N, B].
+    """
+    if mode == "random_min":
+        chex.assert_shape(cand, q_next.shape[:2])
+        return jnp.min(jnp.where(cand[:, :, None], q_next, jnp.inf), axis=0)
+    if mode == "min":
+        return jnp.min(q_next, axis=0)
+    if mode == "mean":
+        return jnp.mean(q_next, axis=0)
+    raise ValueError(f"target mode must be one of ('random_min', 'min', 'mean'), got {mode!r}")
+
+
+def critic_target(r: jax.Array, done: jax.Array, q_next: jax.Array, logp_next: jax.Array,
+                  gamma, alpha, entropy_in_discount: bool = True) -> jax.Array:
+    """Soft TD target y_i (Eq. 8), treated as a constant by the caller.
+
+    Args: r, done, q_next, logp_next all [N, B] (standardised reward, terminal flag,
+      reduced target Q of a' ~ target policy, log pi_bar(a'_i | o'_i)).
+    entropy_in_discount=True (paper): y = r + gamma (1 - d) (Q - alpha log pi);
+    False (MAAC): y = r + gamma (1 - d) Q - alpha log pi.
+    """
+    if entropy_in_discount:
+        return r + gamma * (1.0 - done) * (q_next - alpha * logp_next)
+    return r + gamma * (1.0 - done) * q_next - alpha * logp_next
+
+
+# ----------------------------------------------------------------------------- bootstrap
+
+
+def bootstrap_masks(key: jax.Array, num_members: int, batch: int, prob) -> jax.Array:
+    """Per-sample bootstrap masks m_kb ~ Bernoulli(prob), [K, B] float32 (shared by agents,
+    since a member is one joint critic for all agents). prob = 1 gives all ones."""
+    return jax.random.bernoulli(key, prob, (num_members, batch)).astype(jnp.float32)
+
+
+def masked_td_loss(q: jax.Array, y: jax.Array, masks: jax.Array) -> jax.Array:
+    """Each member's squared TD error, normalised by its own mask sum.
+
+    q [K, N, B] (Q_ik(o, a)), y [N, B], masks [K, B] -> [K, N]
+    ``sum_b m_kb (q - y)^2 / max(sum_b m_kb, 1)``.
+    """
+    chex.assert_equal_shape([q[0], y])
+    err = jnp.square(q - y[None])
+    denom = jnp.maximum(jnp.sum(masks, axis=-1), 1.0)  # [K]
+    return jnp.sum(err * masks[:, None, :], axis=-1) / denom[:, None]
+
+
+# ----------------------------------------------------------------------------- Eq. 9
+
+
+def infonce_loss(scores: jax.Array, temperature):
+    """InfoNCE with in-batch negatives (Eq. 9 / Algorithm 2).
+
+    Args:
+      scores: [..., Bc, Bc] bilinear similarities e_b^T W e+_c (row b = anchor b, column c =
+        positive of sample c; the diagonal holds the positive pairs).
+      temperature: tau > 0.
+    Returns: (loss [...], mean over anchors of -log softmax_c(scores / tau)[b, b];
+      top-1 accuracy [...], fraction of anchors whose best column is their own positive).
+    """
+    logits = scores / temperature
+    logp = jax.nn.log_softmax(logits, axis=-1)
+    diag = jnp.diagonal(logp, axis1=-2, axis2=-1)
+    n = scores.shape[-1]
+    hit = jnp.argmax(logits, axis=-1) == jnp.arange(n)
+    return -jnp.mean(diag, axis=-1), jnp.mean(hit.astype(jnp.float32), axis=-1)
+
+
+# ----------------------------------------------------------------------------- Eq. 6
+
+
+def policy_loss(logits: jax.Array, raw_logits: jax.Array, actions_onehot: jax.Array,
+                q_all: jax.Array, amask, alpha, logit_reg):
+    """MAAC's actor loss on the ensemble-mean critic (Eq. 6 with the baseline of spec 5.7).
+
+    Args:
+      logits: [N, B, A] masked logits of the current policies (padded actions at -1e9).
+      raw_logits: [N, B, A] unmasked logits (for the regulariser over real actions).
+      actions_onehot: [N, B, A] freshly sampled actions a_hat ~ pi.
+      q_all: [N, B, A] (1/K) sum_k Q_ik(o, ., a_hat_-i), treated as a constant.
+      amask: [N, A] real-action mask.
+    Per agent: A_i = Q_i(o, a_hat) - sum_a pi_i(a) Q_i(o, a, a_hat_-i);
+      L_i = mean_b[ log pi(a_hat_i) * sg(alpha log pi(a_hat_i) - A_i) ]
+            + logit_reg * mean_{b, real a}(raw_logit^2).
+    Returns (loss summed over agents, dict of per-agent [N] terms: loss, entropy).
+    """
+    q_all = jax.lax.stop_gradient(q_all)
+    logp = jax.nn.log_softmax(logits, axis=-1)
+    pi = jnp.exp(logp)
+    logp_a = jnp.sum(logp * actions_onehot, axis=-1)  # [N, B]
+    q_taken = jnp.sum(q_all * actions_onehot, axis=-1)
+    baseline = jnp.sum(pi * q_all, axis=-1)
+    adv = q_taken - baseline
+    weight = jax.lax.stop_gradient(alpha * logp_a - adv)
+    b = logits.shape[1]
+    reg = jnp.sum(jnp.square(raw_logits) * amask[:, None, :], axis=(1, 2)) / (
+        b * jnp.sum(amask, axis=-1))
+    per_agent = jnp.mean(logp_a * weight, axis=-1) + logit_reg * reg
+    entropy = -jnp.sum(pi * logp, axis=-1).mean(axis=-1)
+    return jnp.sum(per_agent), {"loss": per_agent, "entropy": entropy}
+
+
+# ----------------------------------------------------------------------------- updates
+
+
+def soft_update(target, online, tau):
+    """Polyak averaging theta_bar <- tau theta_bar + (1 - tau) theta (paper's tau = 0.995)."""
+    return jax.tree_util.tree_map(lambda t, o: tau * t + (1.0 - tau) * o, target, online)
+
+
+def leading_axis_norms(grads) -> jax.Array:
+    """Global L2 norm per index of the leading axis of every leaf: [L] (L = K or N)."""
+    leaves = jax.tree_util.tree_leaves(grads)
+    sq = sum(jnp.sum(jnp.square(g).reshape(g.shape[0], -1), axis=-1) for g in leaves)
+    return jnp.sqrt(sq)
+
+
+def clip_by_leading_axis_norm(grads, max_norm):
+    """Clip each slice along the leading axis (one member, or one agent) to ``max_norm``
+    with PyTorch's rule coef = max_norm / (norm + 1e-6) if < 1. Returns (grads, norms [L])."""
+    norms = leading_axis_norms(grads)
+    coef = jnp.minimum(1.0, max_norm / (norms + 1e-6))
+    clipped = jax.tree_util.tree_map(
+        lambda g: g * coef.reshape((-1,) + (1,) * (g.ndim - 1)), grads)
+    return clipped, norms
