@@ -19,6 +19,7 @@ import jax.numpy as jnp
 
 from envs_jax.base import ParticleEnv
 from envs_jax.co_comm import CoComm, CoCommState
+from envs_jax.co_tc import CoTC, CoTCState
 from envs_jax.rover_tower import RoverTower, RoverTowerState
 
 __all__ = [
@@ -27,6 +28,8 @@ __all__ = [
     "CoCommState",
     "RoverTower",
     "RoverTowerState",
+    "CoTC",
+    "CoTCState",
     "TASKS",
     "make",
     "step_autoreset",
@@ -36,14 +39,7 @@ __all__ = [
 
 
 def _registry() -> dict[str, type]:
-    tasks: dict[str, type] = {"co_comm": CoComm, "rover_tower": RoverTower}
-    try:
-        from envs_jax.co_tc import CoTC
-
-        tasks["co_tc"] = CoTC
-    except ImportError:  # pragma: no cover
-        pass
-    return tasks
+    return {"co_comm": CoComm, "rover_tower": RoverTower, "co_tc": CoTC}
 
 
 TASKS = _registry()

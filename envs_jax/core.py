@@ -58,16 +58,21 @@ def action_force(actions: jax.Array, mass, accel, dtype) -> jax.Array:
     return (mass * accel) * (accel * e)
 
 
-def contact_forces(pos: jax.Array, size, mass) -> jax.Array:
+def contact_forces(pos: jax.Array, size, mass, base_force=None) -> jax.Array:
     """Mass-weighted contact forces among a group of colliding, movable entities.
+
+    Floating-point operations follow the fork's order (``F = c * delta / d * pi``, the
+    contributions added to the action force one partner at a time in entity order), so
+    that float64 rollouts with many contacts stay within ~1e-13 of the original.
 
     Args:
       pos: [M, 2] positions.
       size: [M] radii (static numpy or array).
       mass: [M] masses (static numpy or array).
+      base_force: [M, 2] force to add the contacts to (e.g. the action force), or None.
     Returns:
-      [M, 2] total contact force on each entity. Coincident entities (d = 0, NaN in the
-      original) exert no force on each other here.
+      [M, 2] ``base_force`` plus the total contact force on each entity. Coincident
+      entities (d = 0, NaN in the original) exert no force on each other here.
     """
     dtype = pos.dtype
     m = pos.shape[0]
@@ -76,12 +81,16 @@ def contact_forces(pos: jax.Array, size, mass) -> jax.Array:
     delta = pos[:, None, :] - pos[None, :, :]  # [M, M, 2]: p_i - p_j
     dist = jnp.sqrt(delta[..., 0] * delta[..., 0] + delta[..., 1] * delta[..., 1])
     dmin = size[:, None] + size[None, :]
-    pen = CONTACT_MARGIN * jnp.logaddexp(0.0, -(dist - dmin) / CONTACT_MARGIN)
+    pen = jnp.logaddexp(0.0, -(dist - dmin) / CONTACT_MARGIN) * CONTACT_MARGIN
     off = ~jnp.eye(m, dtype=bool) & (dist > 0)
     safe = jnp.where(off, dist, 1.0)
     ratio = mass[None, :] / mass[:, None]  # m_j / m_i
-    coef = jnp.where(off, ratio * (CONTACT_FORCE * pen / safe), 0.0)  # [M, M]
-    return jnp.sum(coef[..., None] * delta, axis=1)
+    f = (CONTACT_FORCE * delta) / safe[..., None] * pen[..., None]
+    f = jnp.where(off[..., None], ratio[..., None] * f, 0.0)  # [M, M, 2] force on i from j
+    total = jnp.zeros((m, 2), dtype) if base_force is None else base_force
+    for j in range(m):  # static, small: keeps the original's summation order
+        total = total + f[:, j]
+    return total
 
 
 def integrate(pos, vel, force, mass, max_speed=None):
