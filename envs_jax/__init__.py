@@ -95,14 +95,14 @@ def step_autoreset(env: ParticleEnv, key: jax.Array, state, actions: jax.Array):
 
 
 def render(env: ParticleEnv, state, size: int = 400):
-    """RGB image [size, size, 3] uint8 of one (unbatched) state; see ``envs_jax.render``."""
-    from envs_jax.render import render as _render
+    """RGB image [size, size, 3] uint8 of one (unbatched) state; see ``envs_jax.viz``."""
+    from envs_jax.viz import render as _render
 
     return _render(env, state, size=size)
 
 
 def rollout_gif(env: ParticleEnv, states, path: str, size: int = 300, fps: int = 8) -> str:
     """Write a GIF of a sequence of states (list, or a state with a leading time axis)."""
-    from envs_jax.render import rollout_gif as _gif
+    from envs_jax.viz import rollout_gif as _gif
 
     return _gif(env, states, path, size=size, fps=fps)
