@@ -95,8 +95,14 @@ class TrainConfig:
         if not self.sweep:
             return [{}]
         names = [k for k, _ in self.sweep]
-        return [dict(zip(names, vals, strict=True))
-                for vals in itertools.product(*[v for _, v in self.sweep])]
+        points = []
+        for vals in itertools.product(*[v for _, v in self.sweep]):
+            point = {}
+            for name, v in zip(names, vals, strict=True):
+                for field in ALIASES.get(name, (name,)):  # sweep.lr moves both rates
+                    point[field] = v
+            points.append(point)
+        return points
 
     @property
     def num_runs(self) -> int:
@@ -299,15 +305,14 @@ def parse_args(argv: list[str], base: TrainConfig | None = None) -> TrainConfig:
             lfields = lfields or learner_fields()
             name = k[6:]
             sw = sweepable_fields()
-            targets = ALIASES.get(name, (name,))
-            for t in targets:
+            for t in ALIASES.get(name, (name,)):
                 if t not in sw:
                     if t in lfields:
                         raise ConfigError(f"{k}: {t!r} cannot be swept in one program: "
                                           f"{STRUCTURAL_HINT}; sweepable: {', '.join(sw)}")
                     raise ConfigError(f"{k}: unknown sweep field{_suggest(name, sw)}; "
                                       f"sweepable: {', '.join(sw)}")
-                sweep[t] = parse_list(k, raw, lfields[t][0])
+            sweep[name] = parse_list(k, raw, lfields[ALIASES.get(name, (name,))[0]][0])
         elif k in TOP_FIELDS:
             top[k] = parse_value(k, raw, hints[k])
         else:
@@ -358,7 +363,7 @@ def validate(cfg: TrainConfig) -> None:
     for name, vals in cfg.sweep:
         for v in vals:
             try:
-                dataclasses.replace(lcfg, **{name: v})
+                dataclasses.replace(lcfg, **{f: v for f in ALIASES.get(name, (name,))})
             except (TypeError, ValueError) as e:
                 raise ConfigError(f"sweep.{name}={v!r}: {_one_line(e)}") from None
 

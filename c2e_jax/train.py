@@ -149,7 +149,7 @@ def train(cfg: TrainConfig, resume: bool = False, env=None, learner=None,
     seeds = run_seeds(cfg)
     points = cfg.sweep_points
     agent_names = list(tr.env.agent_names)
-    cols = outputs.columns(agent_names, METRIC_NAMES, [k for k, _ in cfg.sweep])
+    cols = outputs.columns(agent_names, METRIC_NAMES, list(points[0]))
     csv_path = os.path.join(out, "metrics.csv")
 
     if resume:

@@ -20,6 +20,7 @@ branch (a batched predicate would turn into a select that runs the updates on ev
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from typing import Any
 
@@ -61,7 +62,7 @@ class Trainer:
     learner: Any           # module-like: init, update_step, act, default_hparams
     lcfg: Any              # learner config
     spec: EnvSpec
-    init: Any              # () -> TrainState
+    init: Any              # (seed_values=None) -> TrainState
     run_chunk: Any         # (TrainState, n_iters: static int) -> (TrainState, logs)
 
     @property
@@ -93,7 +94,12 @@ def stacked_hparams(cfg: TrainConfig, learner, lcfg):
 
 
 def make_train(cfg: TrainConfig, env=None, learner=None) -> Trainer:
-    """Build the pure training program for `cfg` (env and learner injectable for tests)."""
+    """Build the pure training program for `cfg` (env and learner injectable for tests).
+
+    The compiled functions depend only on the program's structure (env, learner config,
+    E, capacity, schedule, number of runs, whether hyperparameters are swept), so configs
+    that differ only in seeds, episodes-with-the-same-capacity or output share one compile.
+    """
     if env is None:
         env = make_env(cfg)
     if learner is None:
@@ -102,18 +108,33 @@ def make_train(cfg: TrainConfig, env=None, learner=None) -> Trainer:
         learner = learner_mod
     lcfg = cfg.learner_config()
     spec = EnvSpec.from_env(env)
-    N, D = spec.num_agents, spec.max_obs_dim
-    E, T = cfg.n_envs, int(env.episode_length)
-    C = cfg.capacity
-    B = int(lcfg.batch_size)
-    spu, nup = cfg.steps_per_update, cfg.num_updates
     R = cfg.num_runs
     seeds = run_seeds(cfg)
+    init_jit, run_chunk = _program(env, learner, lcfg, spec, cfg.n_envs, cfg.capacity,
+                                   cfg.steps_per_update, cfg.num_updates, R)
+    hps = stacked_hparams(cfg, learner, lcfg)
 
-    def init() -> TrainState:
-        keys = jnp.stack([jax.random.PRNGKey(s) for s in seeds])          # [R, 2]
+    def init(seed_values=None) -> TrainState:
+        """Fresh state; `seed_values` ([R] ints) replaces the config's seeds (same program)."""
+        sv = seeds if seed_values is None else list(seed_values)
+        if len(sv) != R:
+            raise ValueError(f"init: expected {R} seed values, got {len(sv)}")
+        return init_jit(jnp.asarray(sv, jnp.uint32), hps)
+
+    return Trainer(cfg=cfg, env=env, learner=learner, lcfg=lcfg, spec=spec, init=init,
+                   run_chunk=run_chunk)
+
+
+@functools.lru_cache(maxsize=16)
+def _program(env, learner, lcfg, spec: EnvSpec, E: int, C: int, spu: int, nup: int, R: int):
+    """(init_jit(seed_values [R], hparams [R] or None), run_chunk) of one program structure."""
+    N, D = spec.num_agents, spec.max_obs_dim
+    T = int(env.episode_length)
+    B = int(lcfg.batch_size)
+
+    def init_fn(seed_values, hps) -> TrainState:
+        keys = jax.vmap(jax.random.PRNGKey)(seed_values)                  # [R, 2]
         init_keys, run_keys = jax.vmap(lambda k: jax.random.split(k))(keys).transpose(1, 0, 2)
-        hps = stacked_hparams(cfg, learner, lcfg)
         if hps is None:
             ls = jax.vmap(lambda k: learner.init(k, lcfg, spec))(init_keys)
         else:
@@ -122,6 +143,8 @@ def make_train(cfg: TrainConfig, env=None, learner=None) -> Trainer:
         runs = RunState(learner=ls, buffer=buf, key=run_keys)
         z = jnp.zeros((), jnp.int32)
         return TrainState(runs=runs, t=z, iteration=z, updates=z)
+
+    init_jit = jax.jit(init_fn)
 
     # ------------------------------------------------------------- per-run pieces
     def reset_envs(run: RunState):
@@ -193,8 +216,7 @@ def make_train(cfg: TrainConfig, env=None, learner=None) -> Trainer:
         return new, logs
 
     run_chunk = jax.jit(run_chunk_fn, static_argnums=1, donate_argnums=0)
-    return Trainer(cfg=cfg, env=env, learner=learner, lcfg=lcfg, spec=spec, init=jax.jit(init),
-                   run_chunk=run_chunk)
+    return init_jit, run_chunk
 
 
 def schedule(total_transitions: int, n_envs: int, batch_size: int, steps_per_update: int,

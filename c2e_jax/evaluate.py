@@ -1,0 +1,143 @@
+"""`python -m c2e_jax.evaluate run=DIR [episodes=12] [index=0] [gif=PATH] [seed=0]`.
+
+Restores the latest (or `step=`) checkpoint of a run directory and plays `episodes`
+evaluation episodes per policy mode, greedy (argmax) and stochastic (sampling), with the
+policies of run `index` (point-major, seed-minor order, as in metrics.csv). Prints the
+per-step reward (mean over agents, steps and episodes) of each mode as one JSON line; with
+`gif=PATH` it renders one greedy episode with the env renderer.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+
+FIELDS = {
+    "run": (str, "", "run directory written by c2e_jax.train (required)"),
+    "episodes": (int, 12, "evaluation episodes per mode"),
+    "index": (int, 0, "which run of the directory (seed/sweep point order of metrics.csv)"),
+    "step": (int, -1, "checkpoint iteration to load (-1 = latest)"),
+    "seed": (int, 0, "seed of the evaluation episodes"),
+    "gif": (str, "", "write a GIF of one greedy episode to this path"),
+}
+
+
+def _parse(argv: list[str]) -> dict:
+    from c2e_jax.cli import ConfigError, _suggest, parse_value
+
+    out = {k: v[1] for k, v in FIELDS.items()}
+    for a in argv:
+        if "=" not in a:
+            raise ConfigError(f"argument {a!r}: expected key=value")
+        k, v = a.split("=", 1)
+        if k not in FIELDS:
+            raise ConfigError(f"unknown key {k!r}{_suggest(k, FIELDS)}; accepted: "
+                              + ", ".join(FIELDS))
+        out[k] = parse_value(k, v, FIELDS[k][0])
+    if not out["run"]:
+        raise ConfigError("run: required (run=DIR of a training run)")
+    if out["episodes"] < 1:
+        raise ConfigError(f"episodes={out['episodes']}: must be >= 1")
+    return out
+
+
+def load_run(run_dir: str, step: int = -1):
+    """(trainer, TrainState, step) restored from `run_dir`'s checkpoint."""
+    import dataclasses
+
+    import jax
+
+    from c2e_jax import checkpoint as ck
+    from c2e_jax.cli import ConfigError, TrainConfig
+    from c2e_jax.trainer import make_train
+
+    path = os.path.join(run_dir, "config.json")
+    if not os.path.exists(path):
+        raise ConfigError(f"run={run_dir!r}: no config.json there (not a run directory)")
+    with open(path) as f:
+        saved = json.load(f)
+    cfg = TrainConfig.from_dict(saved["train"])
+    cfg = dataclasses.replace(cfg, out=run_dir,
+                              buffer_capacity=int(saved["resolved"]["capacity"]))
+    tr = make_train(cfg)
+    fp = ck.fingerprint(cfg.to_dict(), json.loads(json.dumps(dataclasses.asdict(tr.lcfg))),
+                        tr.spec)
+    state, _meta, step = ck.restore(run_dir, jax.eval_shape(tr.init), fp, step)
+    return tr, state, step
+
+
+def play(env, learner, lstate, key, episodes: int, explore: bool, keep_states: bool = False):
+    """Play `episodes` episodes in parallel; returns (rewards [T, E, N], states or None)."""
+    import jax
+
+    T = int(env.episode_length)
+    kr, ks = jax.random.split(key)
+    obs, es = jax.vmap(env.reset)(jax.random.split(kr, episodes))
+
+    def step(c, k):
+        obs, es = c
+        ka, ke = jax.random.split(k)
+        a = learner.act(lstate, obs, ka, explore)
+        obs, es2, rew, _d, _i = jax.vmap(env.step)(jax.random.split(ke, episodes), es, a)
+        return (obs, es2), (rew, es if keep_states else None)
+
+    _, (rews, states) = jax.lax.scan(step, (obs, es), jax.random.split(ks, T))
+    return rews, states
+
+
+def evaluate(run_dir: str, episodes: int = 12, index: int = 0, step: int = -1, seed: int = 0,
+             gif: str = "") -> dict:
+    import jax
+    import numpy as np
+
+    tr, state, step = load_run(run_dir, step)
+    if not 0 <= index < tr.num_runs:
+        from c2e_jax.cli import ConfigError
+
+        raise ConfigError(f"index={index}: the run has {tr.num_runs} runs (0..{tr.num_runs - 1})")
+    lstate = jax.tree.map(lambda x: x[index], state.runs.learner)
+    key = jax.random.PRNGKey(seed)
+    res = {"run": run_dir, "checkpoint": step, "episode": int(step) * tr.cfg.n_envs,
+           "index": index, "episodes": episodes}
+    for name, explore in (("greedy", False), ("stochastic", True)):
+        fn = jax.jit(lambda ls, k, e=explore: play(tr.env, tr.learner, ls, k, episodes, e)[0])
+        rews = np.asarray(fn(lstate, key))                                   # [T, E, N]
+        ep_means = rews.mean(axis=(0, 2))
+        res[f"{name}_reward_per_step"] = float(ep_means.mean())
+        res[f"{name}_reward_per_step_std"] = float(ep_means.std())
+        res[f"{name}_per_agent"] = [float(v) for v in rews.mean(axis=(0, 1))]
+    if gif:
+        import envs_jax
+
+        _, states = jax.jit(lambda ls, k: play(tr.env, tr.learner, ls, k, 1, False, True))(
+            lstate, key)
+        states = jax.tree.map(lambda x: np.asarray(x[:, 0]), states)
+        envs_jax.rollout_gif(tr.env, states, gif)
+        res["gif"] = gif
+    return res
+
+
+def main(argv: list[str] | None = None) -> int:
+    from c2e_jax.checkpoint import CheckpointError
+    from c2e_jax.cli import ConfigError
+
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if any(a in ("-h", "--help", "help") for a in argv):
+        print("usage: python -m c2e_jax.evaluate run=DIR [key=value ...]")
+        for k, (_tp, d, h) in FIELDS.items():
+            print(f"  {k:<10} = {d!r:<8} {h}")
+        return 0
+    try:
+        args = _parse(argv)
+        res = evaluate(args["run"], args["episodes"], args["index"], args["step"],
+                       args["seed"], args["gif"])
+    except (ConfigError, CheckpointError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(json.dumps(res))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

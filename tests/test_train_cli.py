@@ -1,0 +1,109 @@
+"""CLI of `python -m c2e_jax.train`: parsing, presets, --help and the one-line errors.
+
+None of these cases may compile anything: `make_train` is patched to fail if reached.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from c2e_jax import cli, presets, trainer
+from c2e_jax import train as train_mod
+from c2e_jax.config import C2EConfig
+
+
+@pytest.fixture(autouse=True)
+def no_compile(monkeypatch):
+    def boom(*a, **k):
+        raise AssertionError("make_train reached: errors must come before any compilation")
+
+    monkeypatch.setattr(trainer, "make_train", boom)
+
+
+def run_main(argv, capsys):
+    rc = train_mod.main(argv)
+    cap = capsys.readouterr()
+    return rc, cap.out, cap.err
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["episdes=5"], ["unknown key 'episdes'", "did you mean 'episodes'"]),
+    (["seeds=abc"], ["seeds='abc'", "expected int"]),
+    (["seeds=2.5"], ["seeds='2.5'", "expected int"]),
+    (["progress=maybe"], ["progress", "expected bool"]),
+    (["seeds=0"], ["seeds=0", "must be >= 1"]),
+    (["n_envs=-3"], ["n_envs=-3", "must be >= 1"]),
+    (["env=co_com"], ["env='co_com'", "did you mean 'co_comm'", "rover_tower"]),
+    (["algo=c2e_maxmn"], ["algo='c2e_maxmn'", "c2e_maxmin"]),
+    (["algo.ensemble_siz=3"], ["algo.ensemble_siz", "did you mean 'ensemble_size'"]),
+    (["algo.ensemble_size=0"], ["algo:", "ensemble_size"]),
+    (["algo.target_mode=max"], ["algo:", "target_mode"]),
+    (["sweep.ensemble_size=[1,3]"], ["sweep.ensemble_size", "cannot be swept"]),
+    (["sweep.batch_size=[256,512]"], ["sweep.batch_size", "cannot be swept"]),
+    (["sweep.dropout=0.1"], ["sweep.dropout", "expected a list"]),
+    (["sweep.dropout=[0.1,1.5]"], ["sweep.dropout=1.5", "dropout"]),
+    (["sweep.nonsense=[1]"], ["sweep.nonsense", "unknown sweep field"]),
+    (["seeds"], ["expected key=value"]),
+    (["episodes=24"], ["buffer_capacity", "batch_size=1024"]),
+    (["env=co_tc", "episodes=1e7", "buffer_capacity=1e9", "seeds=5"],
+     ["buffer_capacity=1000000000", "GiB", "lower buffer_capacity or seeds"]),
+])
+def test_errors_are_one_line_and_exit_nonzero(argv, words, capsys):
+    rc, out, err = run_main(argv, capsys)
+    assert rc == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), err
+    for w in words:
+        assert w in lines[0], (w, lines[0])
+
+
+def test_resume_errors(tmp_path, capsys):
+    rc, _, err = run_main([f"resume={tmp_path}"], capsys)
+    assert rc == 2 and "no config.json" in err
+    (tmp_path / "checkpoints" / "12").mkdir(parents=True)
+    rc, _, err = run_main([f"out={tmp_path}", "episodes=120"], capsys)
+    assert rc == 2 and "already holds a run" in err and "resume=" in err
+
+
+def test_help_lists_every_field(capsys):
+    rc, out, _ = run_main(["--help"], capsys)
+    assert rc == 0
+    for name, f in cli.TOP_FIELDS.items():
+        line = next(ln for ln in out.splitlines() if ln.strip().startswith(name + " "))
+        assert repr(f.default) in line and f.metadata["help"][:20] in line
+    default = C2EConfig()
+    for f in dataclasses.fields(C2EConfig):
+        line = next(ln for ln in out.splitlines() if ln.strip().startswith(f"algo.{f.name} "))
+        assert repr(getattr(default, f.name)) in line
+    for algo in presets.ALGOS:
+        assert algo in out
+    for sw in cli.sweepable_fields():
+        assert sw in out
+
+
+def test_presets_and_overrides():
+    c = cli.parse_args(["env=rover_tower", "algo=c2e_no_en_cl", "algo.lr=5e-4",
+                        "algo.actor_hidden=[64,64]", "seeds=3", "episodes=1200"])
+    lc = c.learner_config()
+    assert (lc.ensemble_size, lc.num_candidates, lc.contrastive_weight) == (1, 1, 0.0)
+    assert lc.actor_lr == lc.critic_lr == 5e-4 and lc.actor_hidden == (64, 64)
+    assert c.T == 25 and c.num_iterations == 100 and c.capacity == 100 * 25 * 12
+    assert cli.parse_args(["algo=c2e_maxmin"]).learner_config().target_mode == "min"
+    assert cli.parse_args(["algo=c2e_average"]).learner_config().target_mode == "mean"
+    assert cli.parse_args(["algo=c2e_no_cl"]).learner_config().contrastive_weight == 0.0
+    assert cli.parse_args(["env=co_tc"]).T == 100
+    # episodes are counted as MAAC counts them: ceil(episodes / n_envs) iterations
+    assert cli.parse_args(["episodes=1205"]).num_iterations == 101
+
+
+def test_sweep_grid_and_config_roundtrip():
+    c = cli.parse_args(["sweep.lr=[1e-3,5e-4]", "sweep.dropout=[0.01,0.1]", "seeds=2",
+                        "episodes=120"])
+    pts = c.sweep_points
+    assert len(pts) == 4 and c.num_runs == 8
+    assert pts[1] == {"actor_lr": 1e-3, "critic_lr": 1e-3, "dropout": 0.1}
+    assert trainer.run_seeds(c) == [0, 1] * 4
+    back = cli.TrainConfig.from_dict(c.to_dict())
+    assert back == c

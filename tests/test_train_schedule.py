@@ -1,0 +1,103 @@
+"""MAAC's update schedule in the compiled program, and the replay buffer.
+
+Uses the tiny contract learner of `train_fakes` (the schedule is the trainer's job).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import train_fakes
+
+from c2e_jax import replay
+from c2e_jax.cli import parse_args
+from c2e_jax.trainer import make_train, schedule
+
+
+def test_reference_schedule_matches_spec():
+    ts = schedule(50_000, n_envs=12, batch_size=1024, steps_per_update=100, num_updates=4)
+    assert ts[0] == 1104
+    # exactly one cycle per 100 new transitions once the buffer holds a batch
+    assert all(t % 100 < 12 for t in ts)
+    assert len([t for t in ts if 1100 <= t < 11100]) == 100
+    assert all(len([t for t in ts if h <= t < h + 100]) == 1 for h in range(1100, 49_900, 100))
+
+
+def test_compiled_schedule_one_step_iterations():
+    # episode_length=1: one outer iteration = one env step of the 12 envs, so the logs show
+    # the update counter after every t = 12, 24, ...
+    cfg = parse_args(["env=co_comm", "episode_length=1", "episodes=1320", "seeds=2",
+                      "chunk_episodes=1320", "progress=false"])
+    tr = make_train(cfg, learner=train_fakes)
+    state = tr.init()
+    state, logs = tr.run_chunk(state, cfg.num_iterations)
+    t = np.asarray(logs["t"])
+    upd = np.asarray(logs["updates"])
+    assert t.tolist() == list(range(12, 1321, 12))
+    ref = schedule(1320, 12, 1024, 100, 4)
+    assert ref == [1104, 1200, 1308]
+    expect = np.array([4 * sum(1 for r in ref if r <= x) for x in t])
+    np.testing.assert_array_equal(upd, expect)
+    assert t[np.argmax(upd > 0)] == 1104
+    # every run really did those updates (the fake learner counts its own steps)
+    np.testing.assert_array_equal(np.asarray(state.runs.learner.steps), [12, 12])
+    # metrics are NaN in iterations without an update, finite otherwise
+    m = np.asarray(logs["metrics"])[:, 0, 0]
+    assert np.isnan(m[upd == np.concatenate([[0], upd[:-1]])]).all()
+    assert np.isfinite(m[upd != np.concatenate([[0], upd[:-1]])]).all()
+
+
+def test_schedule_over_episodes_and_per_step_reward():
+    cfg = parse_args(["env=co_comm", "episodes=120", "algo.batch_size=256", "n_envs=6",
+                      "progress=false"])
+    tr = make_train(cfg, learner=train_fakes)
+    state, logs = tr.run_chunk(tr.init(), cfg.num_iterations)
+    ref = schedule(cfg.num_iterations * 25 * 6, 6, 256, 100, 4)
+    t = np.asarray(logs["t"])
+    np.testing.assert_array_equal(np.asarray(logs["updates"]),
+                                  [4 * sum(1 for r in ref if r <= x) for x in t])
+    assert int(state.t) == 20 * 25 * 6 and int(state.iteration) == 20
+    # per-step reward of the logged episodes = mean of the rewards stored in the buffer
+    buf = state.runs.buffer
+    rew = np.asarray(buf.rewards[0])                                     # [C, N]
+    per_iter = rew.reshape(20, 25 * 6, -1).mean(axis=1)                    # [I, N]
+    np.testing.assert_allclose(np.asarray(logs["agent_reward"])[:, 0], per_iter, rtol=1e-5)
+
+
+def test_replay_fifo_and_reward_stats():
+    rng = np.random.default_rng(0)
+    buf = replay.init(10, 2, 3)
+    allr = []
+    for i in range(4):  # 4 x 4 = 16 transitions into a capacity of 10: wraps
+        o = rng.normal(size=(4, 2, 3)).astype(np.float32)
+        r = rng.normal(size=(4, 2)).astype(np.float32)
+        a = rng.integers(0, 5, size=(4, 2)).astype(np.int32)
+        buf = replay.add(buf, o, a, r, o + 1)
+        allr.append(r)
+        if i == 1:  # 8 filled: stats over the filled part only
+            mean, std = replay.reward_stats(buf)
+            both = np.concatenate(allr)
+            np.testing.assert_allclose(mean, both.mean(0), rtol=1e-5)
+            np.testing.assert_allclose(std, both.std(0), rtol=1e-5)
+    assert int(buf.size) == 10 and int(buf.ptr) == 6
+    last10 = np.concatenate(allr)[-10:]
+    # positions 6..9 hold transitions 6..9, positions 0..5 transitions 10..15
+    np.testing.assert_allclose(np.asarray(buf.rewards), np.concatenate([last10[4:],
+                                                                         last10[:4]]))
+    mean, std = replay.reward_stats(buf)
+    np.testing.assert_allclose(mean, last10.mean(0), rtol=1e-5)
+    np.testing.assert_allclose(std, last10.std(0), rtol=1e-5)
+    import jax
+
+    b = replay.sample(buf, jax.random.PRNGKey(0), 64)
+    assert b.obs.shape == (64, 2, 3) and b.dones.shape == (64, 2) and float(b.dones.sum()) == 0
+    np.testing.assert_allclose(np.asarray(b.next_obs), np.asarray(b.obs) + 1, rtol=1e-6)
+    assert replay.bytes_per_transition(2, 11) == 4 * (2 * 2 * 11 + 2 * 2)
+
+
+@pytest.mark.parametrize("n_envs", [12])
+def test_capacity_is_capped_to_the_run(n_envs):
+    cfg = parse_args(["env=co_comm", "episodes=600", f"n_envs={n_envs}"])
+    assert cfg.capacity == 600 * 25
+    cfg = parse_args(["env=co_comm", "episodes=600", "buffer_capacity=2000"])
+    assert cfg.capacity == 2000
