@@ -37,8 +37,10 @@ from c2e_jax.networks import (
     action_mask,
     batch_norm,
     critic_inputs,
-    ensemble_apply,
-    ensemble_similarity,
+    dropout_seed,
+    fused_encode,
+    fused_ensemble,
+    fused_similarity,
     normalise_with_stats,
     obs_mask,
 )
@@ -212,6 +214,53 @@ def _adam_step(tx, grads, opt_state, params, lr):
     return params, opt_state
 
 
+def contrastive_term(critic_params: dict, x_sa: jax.Array, z_anchor: jax.Array,
+                     seed: jax.Array, hp: HParams, cfg: C2EConfig, spec: EnvSpec):
+    """InfoNCE of every member and agent (Eq. 9, Algorithm 2).
+
+    The anchors ``z_anchor`` [K, N, B, 2H] come from the critic's own forward pass (first dropout
+    mask); the positives are a second pass of the same encoder on the same input with an
+    independent mask (``seed``). Only the first ``cfg.contrastive_batch`` samples (default all)
+    act as anchors, positives and in-batch negatives.
+    Returns (loss [K, N], top-1 accuracy [K, N]).
+    """
+    b = x_sa.shape[1]
+    bc = min(cfg.contrastive_batch or b, b)
+    z_pos, _ = fused_encode(critic_params, x_sa[:, :bc], spec, cfg.attention_heads,
+                            cfg.leaky_slope, seed, hp.dropout)
+    logits, pos = fused_similarity(critic_params, z_anchor[:, :, :bc], z_pos,
+                                   hp.contrastive_temperature)
+    return losses.infonce_loss(logits, pos)
+
+
+def critic_objective(critic_params: dict, x_sa: jax.Array, act_onehot: jax.Array, y: jax.Array,
+                     masks: jax.Array, seeds, hp: HParams, cfg: C2EConfig, spec: EnvSpec):
+    """Summed critic-side loss of all members (differentiated once per update).
+
+    sum_k sum_i [ masked TD MSE_ki + attention_reg * reg_ki + w_cl * InfoNCE_ki ].
+    The InfoNCE term reaches only the encoders (state-action, state, attention) and W; the TD
+    term reaches everything but W. Members share no parameters, so each member's gradient is
+    the gradient of its own terms.
+
+    Args:
+      x_sa: [N, B, D+A] batch-normalised critic input; act_onehot: [N, B, A]; y: [N, B] target;
+      masks: [K, B] bootstrap masks; seeds: (anchor dropout seed, positive dropout seed).
+    Returns: (total, aux dict with q [K, N, B], td [K, N], reg [K, N] and, if enabled,
+      nce [K, N], acc [K, N]).
+    """
+    q_all, z, reg = fused_ensemble(critic_params, x_sa, spec, cfg.attention_heads,
+                                   cfg.leaky_slope, seeds[0], hp.dropout)
+    q = jnp.sum(q_all * act_onehot, axis=-1)  # [K, N, B]
+    td = losses.masked_td_loss(q, y, masks)  # [K, N]
+    total = jnp.sum(td) + cfg.attention_reg * jnp.sum(reg)
+    aux = {"q": q, "td": td, "reg": reg}
+    if cfg.use_contrastive:
+        nce, acc = contrastive_term(critic_params, x_sa, z, seeds[1], hp, cfg, spec)
+        total = total + hp.contrastive_weight * jnp.sum(nce)
+        aux.update(nce=nce, acc=acc)
+    return total, aux
+
+
 # ----------------------------------------------------------------------------- update
 
 
@@ -237,7 +286,8 @@ def update_step(state: LearnerState, batch: Batch, key: jax.Array):
     b = _check_batch(batch, spec)
     n, a_dim, k_ens = spec.num_agents, spec.max_action_dim, cfg.ensemble_size
     om, am = obs_mask(spec), action_mask(spec)
-    actor, member = make_actor(cfg, spec), make_critic_member(cfg, spec)
+    actor = make_actor(cfg, spec)
+    heads, slope = cfg.attention_heads, cfg.leaky_slope
     k_next, k_cand, k_boot, k_d1, k_d2, k_pol = jax.random.split(key, 6)
 
     obs = jnp.swapaxes(batch.obs, 0, 1).astype(jnp.float32)  # [N, B, D]
@@ -252,8 +302,9 @@ def update_step(state: LearnerState, batch: Batch, key: jax.Array):
     a_next = jax.random.categorical(k_next, next_logits, axis=-1)
     a_next_oh = jax.nn.one_hot(a_next, a_dim, dtype=jnp.float32)
     logp_next = jnp.sum(jax.nn.log_softmax(next_logits, axis=-1) * a_next_oh, axis=-1)
-    q_next_all, _, _ = ensemble_apply(member, state.target_critic_params,
-                                      critic_inputs(next_obs, a_next_oh, spec, cfg.norm_eps))
+    q_next_all, _, _ = fused_ensemble(state.target_critic_params,
+                                      critic_inputs(next_obs, a_next_oh, spec, cfg.norm_eps),
+                                      spec, heads, slope)
     q_next = jnp.sum(q_next_all * a_next_oh, axis=-1)  # [K, N, B]
     cand = (losses.candidate_mask(k_cand, k_ens, n, cfg.num_candidates)
             if cfg.target_mode == "random_min" else None)
@@ -265,25 +316,10 @@ def update_step(state: LearnerState, batch: Batch, key: jax.Array):
 
     # ---- critic ensemble + InfoNCE: one backward pass
     x_sa = critic_inputs(obs, act_oh, spec, cfg.norm_eps)
-    bc = min(cfg.contrastive_batch or b, b)
 
-    def critic_loss_fn(cp):
-        q_all, z, reg = ensemble_apply(member, cp, x_sa, jax.random.split(k_d1, k_ens),
-                                       hp.dropout)
-        q = jnp.sum(q_all * act_oh, axis=-1)  # [K, N, B]
-        td = losses.masked_td_loss(q, y, masks)  # [K, N]
-        total = jnp.sum(td) + cfg.attention_reg * jnp.sum(reg)
-        aux = {"q": q, "td": td, "reg": reg}
-        if cfg.use_contrastive:
-            z_pos, _ = ensemble_apply(member, cp, x_sa[:, :bc], jax.random.split(k_d2, k_ens),
-                                      hp.dropout, method=CriticMember.encode)
-            scores = ensemble_similarity(member, cp, z[:, :, :bc], z_pos)  # [K, N, Bc, Bc]
-            nce, acc = losses.infonce_loss(scores, hp.contrastive_temperature)
-            total = total + hp.contrastive_weight * jnp.sum(nce)
-            aux.update(nce=nce, acc=acc)
-        return total, aux
-
-    c_grads, c_aux = jax.grad(critic_loss_fn, has_aux=True)(state.critic_params)
+    seeds = (dropout_seed(k_d1), dropout_seed(k_d2))
+    c_grads, c_aux = jax.grad(critic_objective, has_aux=True)(
+        state.critic_params, x_sa, act_oh, y, masks, seeds, hp, cfg, spec)
     if cfg.scale_shared_grads:
         c_grads = _scale_shared(c_grads, 1.0 / n)
     c_grads, c_norms = losses.clip_by_leading_axis_norm(c_grads, cfg.critic_clip_per_agent * n)
@@ -296,8 +332,9 @@ def update_step(state: LearnerState, batch: Batch, key: jax.Array):
         lambda p: actor.apply({"params": p}, xo), state.actor_params)
     a_pol = jax.random.categorical(k_pol, logits, axis=-1)
     a_pol_oh = jax.nn.one_hot(a_pol, a_dim, dtype=jnp.float32)
-    q_pol_all, _, _ = ensemble_apply(member, critic_params,
-                                     critic_inputs(obs, a_pol_oh, spec, cfg.norm_eps))
+    q_pol_all, _, _ = fused_ensemble(critic_params,
+                                     critic_inputs(obs, a_pol_oh, spec, cfg.norm_eps),
+                                     spec, heads, slope)
     q_pol = jnp.mean(q_pol_all, axis=0)  # [N, B, A]
     (p_loss, p_aux), g_logits = jax.value_and_grad(
         lambda lg, rw: losses.policy_loss(lg, rw, a_pol_oh, q_pol, am, hp.alpha, cfg.logit_reg),

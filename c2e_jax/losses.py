@@ -92,22 +92,22 @@ def masked_td_loss(q: jax.Array, y: jax.Array, masks: jax.Array) -> jax.Array:
 # ----------------------------------------------------------------------------- Eq. 9
 
 
-def infonce_loss(scores: jax.Array, temperature):
+def infonce_loss(logits: jax.Array, pos_logits: jax.Array):
     """InfoNCE with in-batch negatives (Eq. 9 / Algorithm 2).
 
     Args:
-      scores: [..., Bc, Bc] bilinear similarities e_b^T W e+_c (row b = anchor b, column c =
-        positive of sample c; the diagonal holds the positive pairs).
-      temperature: tau > 0.
-    Returns: (loss [...], mean over anchors of -log softmax_c(scores / tau)[b, b];
-      top-1 accuracy [...], fraction of anchors whose best column is their own positive).
+      logits: [..., Bc, Bc] scores e_b^T W e+_c / tau (row b = anchor b, column c = positive of
+        sample c; the diagonal holds the positive pairs).
+      pos_logits: [..., Bc] the diagonal, e_b^T W e+_b / tau (computed directly by the caller,
+        which avoids a gather and a [Bc, Bc] scatter in the backward pass).
+    Returns: (loss [...] = mean over anchors of logsumexp_c(logits[b]) - logits[b, b];
+      top-1 accuracy [...] = fraction of anchors whose positive scores highest; exact ties, or
+      a positive within float rounding (1e-5 relative) of the row max, count as hits).
     """
-    logits = scores / temperature
-    logp = jax.nn.log_softmax(logits, axis=-1)
-    diag = jnp.diagonal(logp, axis1=-2, axis2=-1)
-    n = scores.shape[-1]
-    hit = jnp.argmax(logits, axis=-1) == jnp.arange(n)
-    return -jnp.mean(diag, axis=-1), jnp.mean(hit.astype(jnp.float32), axis=-1)
+    m = jax.lax.stop_gradient(jnp.max(logits, axis=-1))
+    lse = m + jnp.log(jnp.sum(jnp.exp(logits - m[..., None]), axis=-1))
+    hit = jax.lax.stop_gradient(pos_logits) >= m - 1e-5 * (1.0 + jnp.abs(m))
+    return jnp.mean(lse - pos_logits, axis=-1), jnp.mean(hit.astype(jnp.float32), axis=-1)
 
 
 # ----------------------------------------------------------------------------- Eq. 6

@@ -75,16 +75,6 @@ def normalise_with_stats(x: jax.Array, mean: jax.Array, var: jax.Array, mask, ep
     return (x - mean) * jax.lax.rsqrt(var + eps) * mask
 
 
-def dropout(key: jax.Array, x: jax.Array, rate: jax.Array) -> jax.Array:
-    """Inverted dropout with a *traced* rate (so it can be a swept pytree leaf).
-
-    rate must lie in [0, 1); ``rate = 0`` is the identity.
-    """
-    keep = 1.0 - rate
-    m = jax.random.bernoulli(key, keep, x.shape)
-    return jnp.where(m, x / keep, jnp.zeros_like(x))
-
-
 def _stacked_init(in_mask: np.ndarray, out_mask: np.ndarray, fan_in: np.ndarray, bias: bool):
     """Initializer U(+-1/sqrt(fan_in_i)) per agent, zero on padded rows/columns."""
 
@@ -215,13 +205,15 @@ class CriticMember(nn.Module):
             self.nce_W = self.param(
                 "nce_W", lambda k, s: jnp.broadcast_to(jnp.eye(2 * h), s), (n, 2 * h, 2 * h))
 
-    def encode(self, x_sa: jax.Array, drop_key: jax.Array | None = None, rate=0.0):
+    def encode(self, x_sa: jax.Array, drop_scale=None):
         """Joint-information encoder f_psi: normalised [o; a] -> embeddings z_i.
+
+        Reference implementation of one member (the learner uses `fused_encode`).
 
         Args:
           x_sa: [N, B, D+A] batch-normalised observation and one-hot action of every agent.
-          drop_key: PRNG key of this pass's dropout mask (None = no dropout).
-          rate: dropout probability (traced scalar allowed).
+          drop_scale: None, or a pair of dropout multipliers ([N, B, H] for the state-action
+            encodings, [N, B, H] for the state encodings), entries 0 or 1 / keep.
         Returns:
           z [N, B, 2H] = [s_i ; attention_i] (the Q head input of agent i),
           attention regulariser [N]: sum_h mean_{b, j != i} logit^2 (unscaled logits).
@@ -230,15 +222,12 @@ class CriticMember(nn.Module):
         chex.assert_shape(x_sa, (n, None, d + self.spec.max_action_dim))
         b = x_sa.shape[1]
         nh, dk = self.heads, h // self.heads
-        # fused state-action + state encoder: one [N, D+A, 2H] matmul (state rows see only o)
-        s_kernel = jnp.concatenate(
-            [self.enc_s_kernel, jnp.zeros((n, self.spec.max_action_dim, h))], axis=1)
-        kernel = jnp.concatenate([self.enc_sa_kernel, s_kernel], axis=2)
-        bias = jnp.concatenate([self.enc_sa_bias, self.enc_s_bias], axis=1)
-        es = leaky_relu(jnp.einsum("nbf,nfh->nbh", x_sa, kernel) + bias[:, None], self.slope)
-        if drop_key is not None:
-            es = dropout(drop_key, es, rate)
-        e, s = es[..., :h], es[..., h:]
+        e = leaky_relu(jnp.einsum("nbf,nfh->nbh", x_sa, self.enc_sa_kernel)
+                       + self.enc_sa_bias[:, None], self.slope)
+        s = leaky_relu(jnp.einsum("nbf,nfh->nbh", x_sa[..., :d], self.enc_s_kernel)
+                       + self.enc_s_bias[:, None], self.slope)
+        if drop_scale is not None:
+            e, s = e * drop_scale[0], s * drop_scale[1]
         # keys and values of all heads in one matmul, queries from the state encoding
         kv = jnp.einsum("nbh,hf->nbf", e, jnp.concatenate([self.key, self.value], axis=1))
         k = kv[..., :h].reshape(n, b, nh, dk)
@@ -263,9 +252,9 @@ class CriticMember(nn.Module):
         aw = jnp.einsum("nbe,nef->nbf", anchor, self.nce_W)
         return jnp.einsum("nbf,ncf->nbc", aw, positive)
 
-    def __call__(self, x_sa: jax.Array, drop_key: jax.Array | None = None, rate=0.0):
+    def __call__(self, x_sa: jax.Array, drop_scale=None):
         """Full member: returns (q_all [N, B, A], z [N, B, 2H], attention reg [N])."""
-        z, reg = self.encode(x_sa, drop_key, rate)
+        z, reg = self.encode(x_sa, drop_scale)
         q = self.q_head(z)
         if self.contrastive:  # touch W so that `init` creates it
             _ = self.similarity(z[:, :2], z[:, :2])
@@ -279,25 +268,21 @@ def critic_inputs(obs: jax.Array, act_onehot: jax.Array, spec: EnvSpec, eps: flo
     return x
 
 
-def ensemble_apply(member: CriticMember, params, x_sa: jax.Array, drop_keys=None, rate=0.0,
+def ensemble_apply(member: CriticMember, params, x_sa: jax.Array, drop_scales=None,
                    method=None):
-    """Evaluate all K members in one vmapped call.
+    """Reference evaluation of all K members as one vmapped call of `CriticMember`.
 
     Args:
       params: member parameters stacked on a leading axis K.
       x_sa: [N, B, D+A] (shared by all members).
-      drop_keys: [K] keys (one dropout mask per member) or None.
+      drop_scales: None or a pair of [K, N, B, H] dropout multipliers.
     Returns the member outputs with a leading K axis.
     """
-    fn = method
-
-    def one(p, k):
-        return member.apply({"params": p}, x_sa, k, rate, method=fn)
-
-    if drop_keys is None:
-        return jax.vmap(lambda p: member.apply({"params": p}, x_sa, None, rate, method=fn))(
+    if drop_scales is None:
+        return jax.vmap(lambda p: member.apply({"params": p}, x_sa, None, method=method))(
             params)
-    return jax.vmap(one)(params, drop_keys)
+    return jax.vmap(lambda p, ds: member.apply({"params": p}, x_sa, ds, method=method))(
+        params, drop_scales)
 
 
 def ensemble_q_head(member: CriticMember, params, z: jax.Array) -> jax.Array:
@@ -316,3 +301,113 @@ def ensemble_similarity(member: CriticMember, params, anchor, positive) -> jax.A
 def count_params(tree) -> int:
     """Number of scalar parameters in a pytree."""
     return int(sum(np.size(x) for x in jax.tree_util.tree_leaves(tree)))
+
+
+# ----------------------------------------------------------------------------- fast path
+#
+# The functions below evaluate all K members with explicit leading axes [K, N, ...] on the
+# stacked parameters produced by `CriticMember.init` (vmapped over K). They compute exactly what
+# `ensemble_apply(member, ...)` computes (tested), but are laid out for XLA: the shared critic
+# input is broadcast over K so that every per-agent layer is one [K*N]-batched matmul, keys and
+# values of all heads come from one matmul, and dropout masks come from a cheap counter hash
+# instead of the threefry stream (which dominated the step time on CPU).
+
+
+def _fmix32(x: jax.Array) -> jax.Array:
+    """murmur3's 32-bit finaliser (a bijective avalanche mix), uint32 -> uint32."""
+    x = x ^ (x >> 16)
+    x = x * jnp.uint32(0x85EBCA6B)
+    x = x ^ (x >> 13)
+    x = x * jnp.uint32(0xC2B2AE35)
+    return x ^ (x >> 16)
+
+
+def hash_uniform(seed: jax.Array, shape: tuple[int, ...], offset: int = 0) -> jax.Array:
+    """Uniform [0, 1) float32 of ``shape`` from a counter hash keyed by ``seed`` (uint32 [2]).
+
+    u = fmix32(fmix32(i * golden + s0) ^ s1) >> 8, scaled by 2^-24 (24-bit resolution).
+    Used only for dropout masks; ``seed`` is drawn from a JAX key, so results are reproducible
+    and vmappable over keys. ``offset`` separates streams that share a seed.
+    """
+    size = int(np.prod(shape))
+    if size + offset >= 2**32:
+        raise ValueError(f"hash_uniform: {size} + {offset} draws exceed the 2^32 counter")
+    i = jax.lax.iota(jnp.uint32, size).reshape(shape) + jnp.uint32(offset)
+    x = _fmix32(i * jnp.uint32(0x9E3779B9) + seed[0])
+    x = _fmix32(x ^ seed[1])
+    return (x >> 8).astype(jnp.float32) * np.float32(2.0**-24)
+
+
+def dropout_seed(key: jax.Array) -> jax.Array:
+    """uint32 [2] seed for `hash_uniform` from a JAX PRNG key."""
+    return jax.random.bits(key, (2,), jnp.uint32)
+
+
+def hash_dropout(x: jax.Array, seed: jax.Array, rate, offset: int = 0) -> jax.Array:
+    """Inverted dropout of x with a traced rate in [0, 1), masks from `hash_uniform`."""
+    keep = 1.0 - rate
+    u = hash_uniform(seed, x.shape, offset)
+    return jnp.where(u < keep, x / keep, jnp.zeros_like(x))
+
+
+def fused_encode(params: dict, x_sa: jax.Array, spec: EnvSpec, heads: int, slope: float,
+                 drop_seed: jax.Array | None = None, rate=0.0):
+    """All members' encoders f_psi at once.
+
+    Args:
+      params: stacked member parameters (leading K).
+      x_sa: [N, B, D+A] batch-normalised [o; a] (shared by all members).
+      drop_seed: uint32 [2] dropout seed (None = no dropout); one independent mask per
+        member, agent, sample and unit.
+    Returns: z [K, N, B, 2H], attention regulariser [K, N].
+    """
+    n, d = spec.num_agents, spec.max_obs_dim
+    k_ens, _, _, h = params["enc_sa_kernel"].shape
+    b = x_sa.shape[1]
+    nh, dk = heads, h // heads
+    xb = jnp.broadcast_to(x_sa, (k_ens,) + x_sa.shape)
+    e = jnp.einsum("knbf,knfh->knbh", xb, params["enc_sa_kernel"])
+    s = jnp.einsum("knbf,knfh->knbh", xb[..., :d], params["enc_s_kernel"])
+    e = leaky_relu(e + params["enc_sa_bias"][:, :, None], slope)
+    s = leaky_relu(s + params["enc_s_bias"][:, :, None], slope)
+    if drop_seed is not None:
+        e = hash_dropout(e, drop_seed, rate, 0)
+        s = hash_dropout(s, drop_seed, rate, e.size)
+    kv = jnp.einsum("knbh,khf->knbf", e,
+                    jnp.concatenate([params["key"], params["value"]], axis=-1))
+    keys = kv[..., :h].reshape(k_ens, n, b, nh, dk)
+    vals = leaky_relu(kv[..., h:] + params["value_bias"][:, None, None], slope)
+    vals = vals.reshape(k_ens, n, b, nh, dk)
+    q = jnp.einsum("knbh,khf->knbf", s, params["query"]).reshape(k_ens, n, b, nh, dk)
+    logits = jnp.einsum("kibhd,kjbhd->kbhij", q, keys)  # [K, B, heads, N, N]
+    off = 1.0 - np.eye(n, dtype=np.float32)
+    w = jax.nn.softmax(jnp.where(off > 0, logits * np.float32(1 / np.sqrt(dk)), NEG_INF),
+                       axis=-1)
+    x = jnp.einsum("kbhij,kjbhd->kibhd", w, vals).reshape(k_ens, n, b, h)
+    reg = jnp.sum(jnp.square(logits) * off, axis=(1, 2, 4)) / (b * (n - 1))  # [K, N]
+    return jnp.concatenate([s, x], axis=-1), reg
+
+
+def fused_q_head(params: dict, z: jax.Array, slope: float) -> jax.Array:
+    """z [K, N, B, 2H] -> all-action Q values [K, N, B, A]."""
+    h1 = jnp.einsum("knbe,knec->knbc", z, params["head1_kernel"])
+    h1 = leaky_relu(h1 + params["head1_bias"][:, :, None], slope)
+    return jnp.einsum("knbc,knca->knba", h1, params["head2_kernel"]) + params["head2_bias"][
+        :, :, None]
+
+
+def fused_ensemble(params: dict, x_sa: jax.Array, spec: EnvSpec, heads: int, slope: float,
+                   drop_seed: jax.Array | None = None, rate=0.0):
+    """All members end to end: (q_all [K, N, B, A], z [K, N, B, 2H], reg [K, N])."""
+    z, reg = fused_encode(params, x_sa, spec, heads, slope, drop_seed, rate)
+    return fused_q_head(params, z, slope), z, reg
+
+
+def fused_similarity(params: dict, anchor: jax.Array, positive: jax.Array, temperature):
+    """InfoNCE logits and positive scores.
+
+    anchor, positive [K, N, Bc, E] -> (logits [K, N, Bc, Bc] = a W p^T / tau,
+    positive logits [K, N, Bc] = diagonal, computed directly as sum(a W * p)).
+    """
+    aw = jnp.einsum("knbe,knef->knbf", anchor, params["nce_W"]) / temperature
+    return jnp.einsum("knbf,kncf->knbc", aw, positive), jnp.sum(aw * positive, axis=-1)
