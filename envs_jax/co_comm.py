@@ -73,9 +73,9 @@ class CoComm(ParticleEnv):
 
     def _reset_state(self, key) -> CoCommState:
         dtype = float_dtype()
-        k_goal, k_pos = jax.random.split(key)
-        goal = jax.random.randint(k_goal, (), 0, N_LANDMARKS, dtype=jnp.int32)
-        pos = core.uniform(k_pos, (N_ENTITIES, 2), dtype, -1.0, 1.0)
+        u = core.key_uniform(key, 1 + 2 * N_ENTITIES, dtype)
+        goal = core.discrete(u[0], N_LANDMARKS)
+        pos = (-1.0 + 2.0 * u[1:]).reshape(N_ENTITIES, 2)
         return CoCommState(
             pos=pos,
             vel=jnp.zeros((N_ENTITIES, 2), dtype),

@@ -72,6 +72,17 @@ class CoTCState:
     t: jax.Array
 
 
+def _exclusive_any(x: jax.Array) -> jax.Array:
+    """[K] bool -> [K] bool, ``out[c] = any(x[:c])`` (log-step shifts; no dot, no cumsum)."""
+    k = x.shape[0]
+    inc = x
+    shift = 1
+    while shift < k:
+        inc = inc | jnp.concatenate([jnp.zeros((shift,), bool), inc[:-shift]])
+        shift *= 2
+    return jnp.concatenate([jnp.zeros((1,), bool), inc[:-1]])
+
+
 def _onehot2(x, dtype):
     """[...] int in {-1, 0, 1} -> [..., 2] (zeros for -1)."""
     return core.one_hot(x, 2, dtype)
@@ -131,10 +142,11 @@ class CoTC(ParticleEnv):
 
     def _reset_state(self, key) -> CoTCState:
         dtype = float_dtype()
-        k_a, k_t, k_type = jax.random.split(key, 3)
-        p_agents = core.uniform(k_a, (N_AGENTS, 2), dtype, -1.0, 1.0)
-        p_treas = core.uniform(k_t, (N_TREASURES, 2), dtype, -TREASURE_RANGE, TREASURE_RANGE)
-        ttype = jax.random.bernoulli(k_type, 0.5, (N_TREASURES,)).astype(jnp.int32)
+        u = core.key_uniform(key, 2 * N_AGENTS + 3 * N_TREASURES, dtype)
+        p_agents = (-1.0 + 2.0 * u[: 2 * N_AGENTS]).reshape(N_AGENTS, 2)
+        ut = u[2 * N_AGENTS :].reshape(N_TREASURES, 3)
+        p_treas = -TREASURE_RANGE + (2 * TREASURE_RANGE) * ut[:, :2]
+        ttype = core.discrete(ut[:, 2], 2)
         return CoTCState(
             pos=jnp.concatenate([p_agents, p_treas]),
             vel=jnp.zeros((N_ENTITIES, 2), dtype),
@@ -163,27 +175,28 @@ class CoTC(ParticleEnv):
         rel_aa, d_aa, rel_at, d_at = geom
         dtype = state.pos.dtype
         v_a = state.vel[:N_AGENTS]
+        tok = (state.pos[0, 0] > 1e30).astype(jnp.int32)  # traced, for core.materialize
         # encodings of the agents as seen by others: [8, 4]
         enc_coll = jnp.concatenate(
             [jnp.zeros((N_COLLECTORS, 2), dtype), _onehot2(state.holding, dtype)], axis=1
         )
         enc_dep = jnp.asarray(np.eye(N_DEPOSITS, 4), dtype)
         enc = jnp.concatenate([enc_coll, enc_dep])
+        per_agent = jnp.concatenate([v_a, enc], 1)  # [8, 6]
         feat = jnp.concatenate(
-            [rel_aa, jnp.broadcast_to(jnp.concatenate([v_a, enc], 1), (N_AGENTS, N_AGENTS, 6))],
+            [
+                core.off_diagonal(rel_aa),
+                core.off_diagonal(jnp.broadcast_to(per_agent, (N_AGENTS, N_AGENTS, 6))),
+            ],
             axis=-1,
-        )  # [8 observers, 8 others, 8]
-        eye = jnp.eye(N_AGENTS, dtype=bool)
-        rank = core.ranks(jnp.where(eye, -jnp.inf, d_aa))  # self -> rank 0
-        sel = rank[:, None, :] == jnp.arange(1, N_AGENTS)[None, :, None]  # [8, 7, 8]
-        others = jnp.sum(jnp.where(sel[..., None], feat[:, None, :, :], 0.0), axis=2)
+        )  # [8 observers, 7 others (index order), 8]
+        rank = core.ranks(core.off_diagonal(d_aa))
+        others = core.sort_by_rank(feat, rank, token=tok)  # [8, 7, 8]
         tfeat = jnp.concatenate(
             [rel_at, jnp.broadcast_to(_onehot2(state.treasure_type, dtype), (N_AGENTS, 6, 2))],
             axis=-1,
         )  # [8, 6, 4]
-        trank = core.ranks(d_at)
-        tsel = trank[:, None, :] == jnp.arange(N_TREASURES)[None, :, None]  # [8, 6, 6]
-        treas = jnp.sum(jnp.where(tsel[..., None], tfeat[:, None, :, :], 0.0), axis=2)
+        treas = core.sort_by_rank(tfeat, core.ranks(d_at), token=tok)  # [8, 6, 4]
         body = jnp.concatenate(
             [others.reshape(N_AGENTS, -1), treas.reshape(N_AGENTS, -1)], axis=1
         )  # [8, 80]
@@ -255,18 +268,17 @@ class CoTC(ParticleEnv):
         h = state.holding
         alive = state.treasure_alive
         ttype = state.treasure_type
-        before = jnp.asarray(np.tril(np.ones((N_COLLECTORS, N_COLLECTORS)), -1), jnp.int32)
         picked = []
         for m in range(N_TREASURES):  # sequential: a collector takes at most one treasure
             cand = (h == NO_HOLD) & (d_ct[:, m] < R_PICK) & alive[m]
-            first = cand & (before @ cand.astype(jnp.int32) == 0)
+            first = cand & ~_exclusive_any(cand)
             h = jnp.where(first, ttype[m], h)
             picked.append(jnp.any(cand))
         picked = jnp.stack(picked)
         respawn = ~alive
-        u = jax.random.uniform(key, (N_TREASURES, 3), dtype=dtype)
+        u = core.key_uniform(key, 3 * N_TREASURES, dtype).reshape(N_TREASURES, 3)
         new_pos = -TREASURE_RANGE + (2 * TREASURE_RANGE) * u[:, :2]
-        new_type = (u[:, 2] < 0.5).astype(jnp.int32)
+        new_type = core.discrete(u[:, 2], 2)
         tpos = state.pos[N_AGENTS:]
         tpos = jnp.where(picked[:, None], DEAD_POS, jnp.where(respawn[:, None], new_pos, tpos))
         ttype = jnp.where(respawn, new_type, ttype)

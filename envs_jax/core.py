@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 DT = 0.1
 DAMPING = 0.25
@@ -126,8 +127,8 @@ def ranks(keys: jax.Array) -> jax.Array:
     """Stable ascending ranks along the last axis from pairwise comparisons.
 
     ``rank_j = #{k : key_k < key_j or (key_k == key_j and k < j)}``: a permutation of
-    ``0..K-1`` equal to the inverse of a stable argsort. For small K this is much faster
-    than ``argsort`` on XLA:CPU.
+    ``0..K-1`` equal to the inverse of a stable argsort. The sum over ``k`` is unrolled
+    (K is small and static), which on XLA:CPU is much faster than ``argsort`` or a reduce.
 
     Args:
       keys: [..., K].
@@ -135,11 +136,67 @@ def ranks(keys: jax.Array) -> jax.Array:
       [..., K] int32 ranks.
     """
     k = keys.shape[-1]
-    kk = keys[..., None, :]  # key_k along the last axis
-    kj = keys[..., :, None]  # key_j
-    idx = jnp.arange(k)
-    before = (kk < kj) | ((kk == kj) & (idx[None, :] < idx[:, None]))
-    return jnp.sum(before, axis=-1, dtype=jnp.int32)
+    idx = np.arange(k)
+    out = jnp.zeros(keys.shape, jnp.int32)
+    for j in range(k):
+        kj = keys[..., j : j + 1]
+        out = out + ((kj < keys) | ((kj == keys) & (j < idx))).astype(jnp.int32)
+    return out
+
+
+def off_diagonal(x: jax.Array) -> jax.Array:
+    """Drop the diagonal of the two leading axes: [n, n, ...] -> [n, n - 1, ...].
+
+    Row ``s`` keeps ``x[s, j]`` for ``j != s`` in increasing ``j`` (static slices only).
+    """
+    n = x.shape[0]
+    rows = [jnp.concatenate([x[s, :s], x[s, s + 1 :]], axis=0) for s in range(n)]
+    return jnp.stack(rows)
+
+
+def materialize(x, token: jax.Array):
+    """Identity on a pytree that XLA cannot fuse into its consumers.
+
+    XLA:CPU fuses cheap producers into every consumer and recomputes them per element; for
+    ranks feeding gathers that multiplies the work by ~50. Passing the value through a
+    ``while_loop`` whose trip count (0 or 1) depends on ``token`` (any traced int, e.g. the
+    step counter) forces it into a buffer. Both trip counts return ``x`` unchanged.
+    """
+    n = jnp.minimum(jnp.asarray(token, jnp.int32), 0) + 1
+
+    def body(c):
+        i, y = c
+        zero = i // 1024  # 0 on the only iteration; not provably so for XLA
+        return i + 1, jax.tree.map(lambda a: a + zero.astype(a.dtype), y)
+
+    return jax.lax.while_loop(lambda c: c[0] < n, body, (jnp.zeros((), jnp.int32), x))[1]
+
+
+def sort_by_rank(feat: jax.Array, rank: jax.Array, start: int = 0, token=None) -> jax.Array:
+    """Reorder items by their ranks: ``out[..., r, :] = feat[..., j, :]`` where ``rank_j = r``.
+
+    Args:
+      feat: [..., K, F] items.
+      rank: [..., K] int, a permutation of ``0..K-1`` (e.g. from ``ranks``).
+      start: first rank to keep (``start = 1`` drops the item of rank 0).
+      token: optional traced int; if given, the source indices are materialised (see
+        ``materialize``) so that XLA does not recompute them for every gathered element.
+    Returns:
+      [..., K - start, F], via the inverse permutation and one small gather.
+    """
+    k = rank.shape[-1]
+    if token is not None:
+        rank = materialize(rank, token)
+    src = []
+    for r in range(start, k):  # inverse permutation, unrolled over the K candidates
+        acc = jnp.zeros(rank.shape[:-1], jnp.int32)
+        for j in range(1, k):
+            acc = acc + jnp.where(rank[..., j] == r, j, 0)
+        src.append(acc)
+    src = jnp.stack(src, axis=-1)
+    if token is not None:
+        src, feat = materialize((src, feat), token)
+    return jnp.take_along_axis(feat, src[..., None], axis=-2, mode="promise_in_bounds")
 
 
 def one_hot(x: jax.Array, n: int, dtype) -> jax.Array:
@@ -147,11 +204,50 @@ def one_hot(x: jax.Array, n: int, dtype) -> jax.Array:
     return (x[..., None] == jnp.arange(n)).astype(dtype)
 
 
-def uniform(key, shape, dtype, lo, hi):
-    """U(lo, hi) samples of the default float dtype."""
-    return jax.random.uniform(key, shape, dtype=dtype, minval=lo, maxval=hi)
+def _mix32(x: jax.Array) -> jax.Array:
+    """A bijective 32-bit integer hash with good avalanche ("lowbias32", C. Wellons)."""
+    x = x ^ (x >> 16)
+    x = x * jnp.uint32(0x7FEB352D)
+    x = x ^ (x >> 15)
+    x = x * jnp.uint32(0x846CA68B)
+    return x ^ (x >> 16)
 
 
-def random_permutation(key, n: int) -> jax.Array:
-    """Uniform random permutation of ``0..n-1`` via ranks of n uniforms: [n] int32."""
-    return ranks(jax.random.uniform(key, (n,)))
+GOLDEN = 0x9E3779B9
+
+
+def key_uniform(key: jax.Array, n: int, dtype) -> jax.Array:
+    """``n`` U[0, 1) samples from a PRNG key, cheaply: [n] of ``dtype``.
+
+    The key's raw words seed a counter-based integer hash (``h_i = mix(mix(s0 + i*phi) ^ s1)``
+    with a bijective mixer), so no threefry rounds run: on XLA:CPU threefry dominates the cost
+    of a reset of these small tasks. Keys are themselves threefry outputs (``split``), so
+    distinct keys give unrelated streams. float32 samples carry 24 random bits, float64 53.
+    """
+    words = jax.random.key_data(key).reshape(-1).astype(jnp.uint32)
+    w0, w1 = words[0], words[1]
+    for j in range(2, words.shape[0]):  # other key implementations (e.g. rbg, 4 words)
+        if j % 2 == 0:
+            w0 = w0 ^ _mix32(words[j])
+        else:
+            w1 = w1 ^ _mix32(words[j])
+    s0 = _mix32(w0 + jnp.uint32(GOLDEN))
+    s1 = _mix32(w1 ^ s0)
+    ctr = jnp.arange(n, dtype=jnp.uint32)
+    h = _mix32(_mix32(s0 + ctr * jnp.uint32(GOLDEN)) ^ s1)
+    if jnp.dtype(dtype) == jnp.float64:
+        h2 = _mix32(h ^ jnp.uint32(0x68E31DA4))
+        hi = (h >> 5).astype(jnp.float64)
+        lo = (h2 >> 6).astype(jnp.float64)
+        return (hi * 67108864.0 + lo) * (2.0**-53)
+    return (h >> 8).astype(dtype) * jnp.asarray(2.0**-24, dtype)
+
+
+def discrete(u: jax.Array, k: int) -> jax.Array:
+    """Map U[0, 1) samples to uniform integers in ``0..k-1`` (int32, same shape).
+
+    ``floor(u * k)``: with float32 uniforms (23 random mantissa bits) each value's probability
+    is within 2^-23 of 1/k. One ``uniform`` draw split into continuous and discrete parts is
+    much cheaper on CPU than several ``split``/``randint`` calls.
+    """
+    return jnp.minimum(jnp.floor(u * k), k - 1).astype(jnp.int32)

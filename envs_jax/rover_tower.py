@@ -94,10 +94,10 @@ class RoverTower(ParticleEnv):
 
     def _reset_state(self, key) -> RoverTowerState:
         dtype = float_dtype()
-        k_perm, k_goal, k_pos = jax.random.split(key, 3)
-        perm = core.random_permutation(k_perm, N_PAIRS)
-        goals = jax.random.randint(k_goal, (N_PAIRS,), 0, N_LANDMARKS, dtype=jnp.int32)
-        pos = core.uniform(k_pos, (N_ENTITIES, 2), dtype, -1.0, 1.0)
+        u = core.key_uniform(key, 2 * N_PAIRS + 2 * N_ENTITIES, dtype)
+        perm = core.ranks(u[:N_PAIRS])  # uniform random permutation
+        goals = core.discrete(u[N_PAIRS : 2 * N_PAIRS], N_LANDMARKS)  # with replacement
+        pos = (-1.0 + 2.0 * u[2 * N_PAIRS :]).reshape(N_ENTITIES, 2)
         return RoverTowerState(
             pos=pos,
             vel=jnp.zeros((N_ENTITIES, 2), dtype),
@@ -108,38 +108,51 @@ class RoverTower(ParticleEnv):
         )
 
     @staticmethod
-    def _pairing(state: RoverTowerState, dtype):
-        """One-hot pairing ``P[i, l] = [L(i) == l]`` [4, 4] and goals ``G[i, k]`` [4, 6]."""
-        pair = core.one_hot(state.listener_of_speaker, N_PAIRS, dtype)
-        goal = core.one_hot(state.goal_of_speaker, N_LANDMARKS, dtype)
-        return pair, goal
+    def _paired(state: RoverTowerState):
+        """Gather by pairing with unrolled selects (cheap, fusible on CPU).
+
+        Returns:
+          p_pair [4, 2] (position of tower i's rover), p_goal [4, 2] (its goal landmark),
+          and the pairing mask ``hit[l][i] = [L(i) == l]`` as a list over rovers of [4] bools.
+        """
+        lis, goal = state.listener_of_speaker, state.goal_of_speaker
+        p_rover = state.pos[:N_PAIRS]
+        p_lm = state.pos[N_AGENTS:]
+        hit = [lis == l for l in range(N_PAIRS)]  # hit[l]: [4 towers]
+        p_pair = sum(jnp.where(hit[l][:, None], p_rover[l], 0.0) for l in range(N_PAIRS))
+        p_goal = sum(
+            jnp.where((goal == k)[:, None], p_lm[k], 0.0) for k in range(N_LANDMARKS)
+        )
+        return p_pair, p_goal, hit
 
     def observe(self, state: RoverTowerState) -> jax.Array:
         """Observations [8, 13] (tower rows zero-padded from 8)."""
         chex.assert_shape(state.pos, (N_ENTITIES, 2))
         dtype = state.pos.dtype
-        pair, goal = self._pairing(state, dtype)
-        p_rover = state.pos[:N_PAIRS]
-        v_rover = state.vel[:N_PAIRS]
+        p_pair, p_goal, hit = self._paired(state)
         c_tower = state.comm[N_PAIRS:]
-        # rover l: its tower's one-hot (column l of P) and that tower's symbol
-        c_seen = jnp.sum(pair[:, :, None] * c_tower[:, None, :], axis=0)  # [4 rovers, 5]
-        rovers = jnp.concatenate([pair.T, c_seen, p_rover, v_rover], axis=1)
-        p_pair = jnp.sum(pair[:, :, None] * p_rover[None, :, :], axis=1)  # [4 towers, 2]
-        p_goal = jnp.sum(goal[:, :, None] * state.pos[N_AGENTS:][None], axis=1)  # [4, 2]
+        rows = []
+        for l in range(N_PAIRS):  # rover l: its tower's one-hot and that tower's symbol
+            c_seen = sum(jnp.where(hit[l][i], c_tower[i], 0.0) for i in range(N_PAIRS))
+            rows.append(jnp.concatenate([hit[l].astype(dtype), c_seen]))
+        rovers = jnp.concatenate(
+            [jnp.stack(rows), state.pos[:N_PAIRS], state.vel[:N_PAIRS]], axis=1
+        )
+        pair = core.one_hot(state.listener_of_speaker, N_PAIRS, dtype)
         towers = jnp.concatenate([pair, p_pair, p_goal], axis=1)
         return self._pad([rovers, towers])
 
     def rewards(self, state: RoverTowerState) -> jax.Array:
         """[8] rewards: pair reward ``R_i`` to tower i and to rover L(i)."""
         dtype = state.pos.dtype
-        pair, goal = self._pairing(state, dtype)
-        p_pair = jnp.sum(pair[:, :, None] * state.pos[:N_PAIRS][None], axis=1)
-        p_goal = jnp.sum(goal[:, :, None] * state.pos[N_AGENTS:][None], axis=1)
+        p_pair, p_goal, hit = self._paired(state)
         diff = p_pair - p_goal
         q = diff[:, 0] * diff[:, 0] + diff[:, 1] * diff[:, 1]
         r_pair = -q + jnp.where(q < BONUS_THRESHOLD, BONUS, 0.0).astype(dtype)  # [4]
-        r_rover = jnp.sum(pair * r_pair[:, None], axis=0)
+        r_rover = jnp.stack(
+            [sum(jnp.where(hit[l][i], r_pair[i], 0.0) for i in range(N_PAIRS))
+             for l in range(N_PAIRS)]
+        )
         return jnp.concatenate([r_rover, r_pair])
 
     def _step(self, key, state: RoverTowerState, actions):

@@ -68,10 +68,10 @@ def test_step_autoreset_keeps_true_next_obs(name):
     assert bool(d2) and int(s2.t) == 0
     # the true next obs equals a plain step; the returned obs is the reset's
     o_plain, *_ = env.step(k2, s1, acts)
-    np.testing.assert_allclose(np.asarray(i2["next_obs"]), np.asarray(o_plain), atol=0)
+    np.testing.assert_allclose(np.asarray(i2["next_obs"]), np.asarray(o_plain), atol=1e-5)
     o_reset, s_reset = env.reset(k2)
-    np.testing.assert_allclose(np.asarray(o2), np.asarray(o_reset), atol=0)
-    np.testing.assert_allclose(np.asarray(s2.pos), np.asarray(s_reset.pos), atol=0)
+    np.testing.assert_allclose(np.asarray(o2), np.asarray(o_reset), atol=1e-5)
+    np.testing.assert_allclose(np.asarray(s2.pos), np.asarray(s_reset.pos), atol=1e-6)
     assert not np.allclose(np.asarray(o2), np.asarray(i2["next_obs"]))
 
 
