@@ -184,19 +184,23 @@ class CoTC(ParticleEnv):
         enc = jnp.concatenate([enc_coll, enc_dep])
         per_agent = jnp.concatenate([v_a, enc], 1)  # [8, 6]
         feat = jnp.concatenate(
-            [
-                core.off_diagonal(rel_aa),
-                core.off_diagonal(jnp.broadcast_to(per_agent, (N_AGENTS, N_AGENTS, 6))),
-            ],
-            axis=-1,
-        )  # [8 observers, 7 others (index order), 8]
-        rank = core.ranks(core.off_diagonal(d_aa))
-        others = core.sort_by_rank(feat, rank, token=tok)  # [8, 7, 8]
+            [rel_aa, jnp.broadcast_to(per_agent, (N_AGENTS, N_AGENTS, 6))], axis=-1
+        )  # [8 observers, 8 agents, 8]
+        # self is at distance exactly 0, so it gets rank 0 (dropped) and the others keep
+        # their (distance, index) order. (Only an agent exactly on top of another one,
+        # which gives NaN forces in the original, could tie with it.)
         tfeat = jnp.concatenate(
             [rel_at, jnp.broadcast_to(_onehot2(state.treasure_type, dtype), (N_AGENTS, 6, 2))],
             axis=-1,
         )  # [8, 6, 4]
-        treas = core.sort_by_rank(tfeat, core.ranks(d_at), token=tok)  # [8, 6, 4]
+        # XLA:CPU would otherwise recompute ranks per gathered element (see core.materialize)
+        keys_o, keys_t = core.materialize((d_aa, d_at), tok)
+        rank_o, rank_t = core.materialize((core.ranks(keys_o), core.ranks(keys_t)), tok)
+        src_o, src_t, feat, tfeat = core.materialize(
+            (core.inverse_ranks(rank_o, start=1), core.inverse_ranks(rank_t), feat, tfeat), tok
+        )
+        others = core.take_items(feat, src_o)  # [8, 7, 8]
+        treas = core.take_items(tfeat, src_t)  # [8, 6, 4]
         body = jnp.concatenate(
             [others.reshape(N_AGENTS, -1), treas.reshape(N_AGENTS, -1)], axis=1
         )  # [8, 80]
@@ -252,7 +256,8 @@ class CoTC(ParticleEnv):
         dtype = state.pos.dtype
         p, v = state.pos[:N_AGENTS], state.vel[:N_AGENTS]
         force = core.action_force(actions, AGENT_MASS, ACCEL, dtype)
-        force = core.contact_forces(p, AGENT_SIZE, AGENT_MASS, base_force=force)
+        tok = (p[0, 0] > 1e30).astype(jnp.int32)  # traced, for core.materialize
+        force = core.contact_forces(p, AGENT_SIZE, AGENT_MASS, base_force=force, token=tok)
         p, v = core.integrate(p, v, force, AGENT_MASS, MAX_SPEED)
         return state.replace(
             pos=jnp.concatenate([p, state.pos[N_AGENTS:]]),

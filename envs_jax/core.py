@@ -59,7 +59,7 @@ def action_force(actions: jax.Array, mass, accel, dtype) -> jax.Array:
     return (mass * accel) * (accel * e)
 
 
-def contact_forces(pos: jax.Array, size, mass, base_force=None) -> jax.Array:
+def contact_forces(pos: jax.Array, size, mass, base_force=None, token=None) -> jax.Array:
     """Mass-weighted contact forces among a group of colliding, movable entities.
 
     Floating-point operations follow the fork's order (``F = c * delta / d * pi``, the
@@ -71,23 +71,26 @@ def contact_forces(pos: jax.Array, size, mass, base_force=None) -> jax.Array:
       size: [M] radii (static numpy or array).
       mass: [M] masses (static numpy or array).
       base_force: [M, 2] force to add the contacts to (e.g. the action force), or None.
+      token: optional traced int: materialise the pairwise forces (see ``materialize``).
     Returns:
       [M, 2] ``base_force`` plus the total contact force on each entity. Coincident
       entities (d = 0, NaN in the original) exert no force on each other here.
     """
     dtype = pos.dtype
     m = pos.shape[0]
-    size = jnp.asarray(size, dtype)
-    mass = jnp.asarray(mass, dtype)
+    size = np.asarray(size, np.float64)
+    mass = np.asarray(mass, np.float64)
+    dmin = jnp.asarray(size[:, None] + size[None, :], dtype)  # static [M, M]
+    ratio = jnp.asarray(mass[None, :] / mass[:, None], dtype)  # m_j / m_i, static [M, M]
     delta = pos[:, None, :] - pos[None, :, :]  # [M, M, 2]: p_i - p_j
     dist = jnp.sqrt(delta[..., 0] * delta[..., 0] + delta[..., 1] * delta[..., 1])
-    dmin = size[:, None] + size[None, :]
     pen = jnp.logaddexp(0.0, -(dist - dmin) / CONTACT_MARGIN) * CONTACT_MARGIN
-    off = ~jnp.eye(m, dtype=bool) & (dist > 0)
+    off = dist > 0  # the diagonal (and coincident bodies) exert no force
     safe = jnp.where(off, dist, 1.0)
-    ratio = mass[None, :] / mass[:, None]  # m_j / m_i
     f = (CONTACT_FORCE * delta) / safe[..., None] * pen[..., None]
     f = jnp.where(off[..., None], ratio[..., None] * f, 0.0)  # [M, M, 2] force on i from j
+    if token is not None:
+        f = materialize(f, token)
     total = jnp.zeros((m, 2), dtype) if base_force is None else base_force
     for j in range(m):  # static, small: keeps the original's summation order
         total = total + f[:, j]
@@ -172,6 +175,26 @@ def materialize(x, token: jax.Array):
     return jax.lax.while_loop(lambda c: c[0] < n, body, (jnp.zeros((), jnp.int32), x))[1]
 
 
+def inverse_ranks(rank: jax.Array, start: int = 0) -> jax.Array:
+    """Source index of each rank: [..., K] permutation -> [..., K - start] int32.
+
+    ``out[..., r - start] = j`` where ``rank[..., j] = r`` (unrolled over the K candidates).
+    """
+    k = rank.shape[-1]
+    src = []
+    for r in range(start, k):
+        acc = jnp.zeros(rank.shape[:-1], jnp.int32)
+        for j in range(1, k):  # j = 0 contributes 0
+            acc = acc + jnp.where(rank[..., j] == r, j, 0)
+        src.append(acc)
+    return jnp.stack(src, axis=-1)
+
+
+def take_items(feat: jax.Array, src: jax.Array) -> jax.Array:
+    """``out[..., r, :] = feat[..., src[..., r], :]``: [..., K, F], [..., R] -> [..., R, F]."""
+    return jnp.take_along_axis(feat, src[..., None], axis=-2, mode="promise_in_bounds")
+
+
 def sort_by_rank(feat: jax.Array, rank: jax.Array, start: int = 0, token=None) -> jax.Array:
     """Reorder items by their ranks: ``out[..., r, :] = feat[..., j, :]`` where ``rank_j = r``.
 
@@ -179,24 +202,17 @@ def sort_by_rank(feat: jax.Array, rank: jax.Array, start: int = 0, token=None) -
       feat: [..., K, F] items.
       rank: [..., K] int, a permutation of ``0..K-1`` (e.g. from ``ranks``).
       start: first rank to keep (``start = 1`` drops the item of rank 0).
-      token: optional traced int; if given, the source indices are materialised (see
-        ``materialize``) so that XLA does not recompute them for every gathered element.
+      token: optional traced int; if given, ranks, source indices and items are
+        materialised (see ``materialize``) so that XLA does not recompute them per element.
     Returns:
       [..., K - start, F], via the inverse permutation and one small gather.
     """
-    k = rank.shape[-1]
     if token is not None:
         rank = materialize(rank, token)
-    src = []
-    for r in range(start, k):  # inverse permutation, unrolled over the K candidates
-        acc = jnp.zeros(rank.shape[:-1], jnp.int32)
-        for j in range(1, k):
-            acc = acc + jnp.where(rank[..., j] == r, j, 0)
-        src.append(acc)
-    src = jnp.stack(src, axis=-1)
+    src = inverse_ranks(rank, start)
     if token is not None:
         src, feat = materialize((src, feat), token)
-    return jnp.take_along_axis(feat, src[..., None], axis=-2, mode="promise_in_bounds")
+    return take_items(feat, src)
 
 
 def one_hot(x: jax.Array, n: int, dtype) -> jax.Array:

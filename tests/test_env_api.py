@@ -57,7 +57,7 @@ def test_reset_step_shapes_vmap_and_padding(name):
 def test_step_autoreset_keeps_true_next_obs(name):
     env = envs_jax.make(name, episode_length=2)
     key = jax.random.PRNGKey(1)
-    obs, state = env.reset(key)
+    obs, state = jax.jit(env.reset)(key)
     f = jax.jit(lambda k, s, a: envs_jax.step_autoreset(env, k, s, a))
     acts = jnp.full((env.num_agents,), 1, jnp.int32)
     k1, k2 = jax.random.split(key)
@@ -67,9 +67,9 @@ def test_step_autoreset_keeps_true_next_obs(name):
     o2, s2, _, d2, i2 = f(k2, s1, acts)
     assert bool(d2) and int(s2.t) == 0
     # the true next obs equals a plain step; the returned obs is the reset's
-    o_plain, *_ = env.step(k2, s1, acts)
+    o_plain, *_ = jax.jit(env.step)(k2, s1, acts)
     np.testing.assert_allclose(np.asarray(i2["next_obs"]), np.asarray(o_plain), atol=1e-5)
-    o_reset, s_reset = env.reset(k2)
+    o_reset, s_reset = jax.jit(env.reset)(k2)
     np.testing.assert_allclose(np.asarray(o2), np.asarray(o_reset), atol=1e-5)
     np.testing.assert_allclose(np.asarray(s2.pos), np.asarray(s_reset.pos), atol=1e-6)
     assert not np.allclose(np.asarray(o2), np.asarray(i2["next_obs"]))

@@ -155,7 +155,8 @@ def test_sorting_ties_fall_back_to_entity_index(env):
     s = env.state_from_arrays(pos=pos, treasure_type=types,
                               treasure_alive=np.array([1, 0, 1, 1, 1, 0]),
                               holding=np.array([-1, -1, -1, 0, -1, 1]))
-    o = np.asarray(env.observe(s))[0]
+    o_all = np.asarray(jax.jit(env.observe)(s))
+    o = o_all[0]
     others = o[6:62].reshape(7, 8)
     # nearest two others: collector 3 (holding 0) then collector 5 (holding 1)
     np.testing.assert_allclose(others[0, :2], [0.3, 0.0], atol=1e-12)
@@ -174,7 +175,6 @@ def test_sorting_ties_fall_back_to_entity_index(env):
     np.testing.assert_array_equal(tr[5, 2:], [1, 0])
     np.testing.assert_allclose(tr[4:, :2], -999.0, atol=1e-12)
     # deposits: [onehot2(d), 0, 0] as seen by others; deposit rows padded with two zeros
-    o_all = np.asarray(env.observe(s))
     assert np.all(o_all[6:, 84:] == 0)
 
 
