@@ -32,6 +32,12 @@ def _log(msg: str) -> None:
     print(f"[bench_env] {msg}", file=sys.stderr, flush=True)
 
 
+def _random_actions(key, n_env: int, dims: jax.Array) -> jax.Array:
+    """Uniform action indices [E, N] (one threefry pass; modulo bias < 2e-9)."""
+    bits = jax.random.bits(key, (n_env, dims.shape[0]), jnp.uint32)
+    return (bits % dims.astype(jnp.uint32)).astype(jnp.int32)
+
+
 def ours_runner(env, n_env: int, n_steps: int):
     """Jitted (key) -> checksum: reset E envs, then n_steps random auto-reset steps."""
     dims = jnp.asarray(env.action_dims)
@@ -44,7 +50,7 @@ def ours_runner(env, n_env: int, n_steps: int):
         def body(carry, _):
             key, states, acc = carry
             key, ka, ks = jax.random.split(key, 3)
-            acts = jax.random.randint(ka, (n_env, env.num_agents), 0, dims)
+            acts = _random_actions(ka, n_env, dims)
             obs, states, rew, _, _ = step(jax.random.split(ks, n_env), states, acts)
             return (key, states, acc + jnp.sum(obs) + jnp.sum(rew)), None
 
@@ -70,7 +76,7 @@ def jaxmarl_runner(n_env: int, n_steps: int):
         def body(carry, _):
             key, states, acc = carry
             key, ka, ks = jax.random.split(key, 3)
-            acts = jax.random.randint(ka, (n_env, len(agents)), 0, dims)
+            acts = _random_actions(ka, n_env, dims)
             act = {a: acts[:, i] for i, a in enumerate(agents)}
             obs, states, rew, _, _ = step(jax.random.split(ks, n_env), states, act)
             tot = sum(jnp.sum(obs[a]) for a in agents) + sum(jnp.sum(rew[a]) for a in agents)
