@@ -248,6 +248,22 @@ def train(cfg: TrainConfig, resume: bool = False, env=None, learner=None,
     return summary
 
 
+def _saved_train_config(run_dir: str) -> TrainConfig | None:
+    try:
+        with open(os.path.join(run_dir, "config.json")) as f:
+            return TrainConfig.from_dict(json.load(f)["train"])
+    except (OSError, KeyError, ValueError, TypeError):
+        return None
+
+
+def _program_fields(cfg: TrainConfig) -> dict:
+    d = cfg.to_dict()
+    for k in ("out", "resume", "resume_step", "progress", "ckpt_every", "keep_checkpoints",
+              "max_memory_fraction"):
+        d.pop(k, None)
+    return d
+
+
 def resolve(argv: list[str]) -> tuple[TrainConfig, bool]:
     """argv -> (config, resume?) with every check that needs no compilation."""
     import envs_jax
@@ -270,8 +286,19 @@ def resolve(argv: list[str]) -> tuple[TrainConfig, bool]:
         cfg = parse_args(argv)
         if os.path.isdir(os.path.join(cfg.out_dir, "checkpoints")) and os.listdir(
                 os.path.join(cfg.out_dir, "checkpoints")):
-            raise ConfigError(f"out={cfg.out_dir!r}: already holds a run with checkpoints; "
-                              f"continue it with resume={cfg.out_dir} or choose another out")
+            prev = _saved_train_config(cfg.out_dir)
+            same = prev is not None and _program_fields(prev) == _program_fields(cfg)
+            if not same:
+                raise ConfigError(
+                    f"out={cfg.out_dir!r}: already holds a run with another config; continue "
+                    f"it with resume={cfg.out_dir} or choose another out")
+            # the same command again (e.g. `make train` twice): continue / finish that run
+            print(f"[train] {cfg.out_dir} holds a run with this config: resuming it",
+                  file=sys.stderr)
+            from c2e_jax.cli import RESUME_OVERRIDABLE
+
+            keep = [a for a in argv if a.split("=", 1)[0] in RESUME_OVERRIDABLE]
+            return resolve([f"resume={cfg.out_dir}", *keep])
     try:
         env = envs_jax.make(cfg.env, episode_length=cfg.T)
     except (ValueError, TypeError) as e:

@@ -5,6 +5,8 @@ Uses the tiny contract learner of `train_fakes` (the schedule is the trainer's j
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import train_fakes
@@ -101,3 +103,36 @@ def test_capacity_is_capped_to_the_run(n_envs):
     assert cfg.capacity == 600 * 25
     cfg = parse_args(["env=co_comm", "episodes=600", "buffer_capacity=2000"])
     assert cfg.capacity == 2000
+
+
+def test_ctrl_c_writes_checkpoint_and_same_command_resumes(tmp_path, monkeypatch):
+    import os
+    import signal
+
+    from c2e_jax import checkpoint as ck
+    from c2e_jax import train as train_mod
+
+    argv = ["env=co_comm", "episodes=48", "chunk_episodes=12", "algo.batch_size=256",
+            f"out={tmp_path}", "progress=false"]
+    calls = {"n": 0}
+
+    def fake_update(self, episode, reward, note=""):
+        calls["n"] += 1
+        if calls["n"] == 1:  # Ctrl-C during the run: handled after the chunk
+            os.kill(os.getpid(), signal.SIGINT)
+
+    monkeypatch.setattr(train_mod.Progress, "update", fake_update)
+    cfg, resume = train_mod.resolve(argv)
+    assert not resume
+    s = train_mod.train(cfg, learner=train_fakes, quiet=True)
+    assert s["interrupted"] and s["episodes_done"] == 12 and ck.steps(str(tmp_path)) == [1]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    # the same command again continues the run; a different one is refused
+    cfg2, resume2 = train_mod.resolve(argv)
+    assert resume2 and cfg2 == dataclasses.replace(cfg, resume=str(tmp_path),
+                                                   buffer_capacity=cfg.capacity)
+    s2 = train_mod.train(cfg2, resume=True, learner=train_fakes, quiet=True)
+    assert not s2["interrupted"] and s2["episodes_done"] == 48
+    assert ck.steps(str(tmp_path)) == [1, 4]
+    with pytest.raises(train_mod.ConfigError, match="another config"):
+        train_mod.resolve(argv[:-1] + ["seeds=2"])
