@@ -12,7 +12,7 @@ from envs_jax.viz import random_rollout
 @pytest.mark.parametrize("name", ["co_comm", "rover_tower", "co_tc"])
 def test_render_shape_and_content(name):
     env = envs_jax.make(name)
-    _, state = env.reset(jax.random.PRNGKey(0))
+    _, state = jax.jit(env.reset)(jax.random.PRNGKey(0))
     img = envs_jax.render(env, state, size=120)
     assert img.shape == (120, 120, 3) and img.dtype == np.uint8
     # something besides the white background was drawn, in more than one colour
