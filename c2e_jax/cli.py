@@ -227,6 +227,7 @@ def learner_fields() -> dict[str, tuple[Any, Any, str]]:
     out = {}
     for f in dataclasses.fields(C2EConfig):
         help_ = f.metadata.get("help") or f.metadata.get("doc") or doc.get(f.name, "")
+        help_ = help_ or LEARNER_HELP.get(f.name, "")
         out[f.name] = (hints.get(f.name, str), getattr(default, f.name), help_)
     return out
 
@@ -251,6 +252,28 @@ def sweepable_fields() -> tuple[str, ...]:
 
 
 ALIASES = {"lr": ("actor_lr", "critic_lr")}
+
+# one-line descriptions for learner fields whose docstring gives none (help text only)
+LEARNER_HELP = {
+    "actor_lr": "Adam learning rate of the actors (paper: 1e-3)",
+    "critic_lr": "Adam learning rate of the critics and encoders (paper: 1e-3)",
+    "dropout": "dropout probability d_p in the encoders (InfoNCE positives; paper 0.01)",
+    "gamma": "discount factor",
+    "tau": "target keep factor: target <- tau target + (1 - tau) online (paper: 0.995)",
+    "alpha": "entropy temperature = 1 / MAAC's reward_scale (0.01)",
+    "contrastive_weight": "weight of the InfoNCE loss (0 = w/o CL: not compiled)",
+    "contrastive_temperature": "InfoNCE temperature of Eq. 9",
+    "bootstrap_prob": "Bernoulli probability of the per-member bootstrap masks",
+    "critic_weight_decay": "L2 weight decay inside the critic's Adam (MAAC: 1e-3)",
+    "critic_clip_per_agent": "critic gradient-norm clip = this x N (MAAC: 10 N)",
+    "policy_clip": "per-agent policy gradient-norm clip (MAAC: 0.5)",
+    "attention_reg": "weight of the attention-logit regulariser (MAAC: 1e-3)",
+    "logit_reg": "weight of the policy-logit regulariser (MAAC: 1e-3)",
+    "leaky_slope": "LeakyReLU negative slope",
+    "norm_eps": "epsilon of the input normalisation",
+    "norm_momentum": "momentum of the rollout policies' running input statistics",
+    "scale_shared_grads": "scale the shared critic gradients by 1/N (MAAC)",
+}
 
 
 # ------------------------------------------------------------------------------ parsing
@@ -374,11 +397,11 @@ def help_text() -> str:
              "Trainer fields (key=value):"]
     default = TrainConfig()
     for name, f in TOP_FIELDS.items():
-        lines.append(f"  {name:<22} = {getattr(default, name)!r:<14} {f.metadata['help']}")
+        lines.append(f"  {name:<30} = {getattr(default, name)!r:<14} {f.metadata['help']}")
     lines += ["", "Learner fields (algo.<field>=value; algo.lr sets actor_lr and critic_lr):"]
     try:
         for name, (tp, dflt, h) in learner_fields().items():
-            lines.append(f"  algo.{name:<17} = {dflt!r:<14} {h or _describe(tp)}")
+            lines.append(f"  {'algo.' + name:<30} = {dflt!r:<14} {h or _describe(tp)}")
         sw = ", ".join(sweepable_fields())
     except ImportError as e:  # learner not importable: still show the trainer help
         lines.append(f"  (learner config unavailable: {e})")
