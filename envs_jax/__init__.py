@@ -14,7 +14,10 @@ checker (``python -m envs_jax.parity FILE.npz ...``).
 
 from __future__ import annotations
 
+import functools
+
 import jax
+import jax.custom_batching
 import jax.numpy as jnp
 
 from envs_jax.base import ParticleEnv
@@ -82,16 +85,56 @@ def step_autoreset(env: ParticleEnv, key: jax.Array, state, actions: jax.Array):
     The same key drives the step and the reset: when ``done`` the stepped state is
     discarded, otherwise the reset is, so the two never share randomness that survives.
 
+    Under ``jax.vmap`` a custom batching rule steps all envs, then runs the (batched) reset
+    only if some env is done (``lax.cond`` on ``any(done)``), instead of resetting every env
+    at every step as a plain vmap of a select would. Results are identical either way.
+
     Returns:
       obs [N, D], state, rewards [N], done [] bool, info with ``terminated`` and ``next_obs``.
     """
-    obs, next_state, rewards, done, info = env.step(key, state, actions)
-    obs_reset, state_reset = env.reset(key)
-    new_state = jax.tree.map(lambda r, s: jnp.where(done, r, s), state_reset, next_state)
-    new_obs = jnp.where(done, obs_reset, obs)
-    info = dict(info)
-    info["next_obs"] = obs
-    return new_obs, new_state, rewards, done, info
+    return _autoreset_fn(env)(key, state, actions)
+
+
+def _select(done, a, b):
+    """``where(done, a, b)`` with ``done`` [E] broadcast over the trailing axes of a, b."""
+    return jnp.where(done.reshape(done.shape + (1,) * (a.ndim - done.ndim)), a, b)
+
+
+@functools.cache
+def _autoreset_fn(env: ParticleEnv):
+    def single(key, state, actions):
+        obs, next_state, rewards, done, info = env.step(key, state, actions)
+        obs_reset, state_reset = env.reset(key)
+        new_state = jax.tree.map(lambda r, s: jnp.where(done, r, s), state_reset, next_state)
+        new_obs = jnp.where(done, obs_reset, obs)
+        info = dict(info)
+        info["next_obs"] = obs
+        return new_obs, new_state, rewards, done, info
+
+    fn = jax.custom_batching.custom_vmap(single)
+
+    @fn.def_vmap
+    def rule(axis_size, in_batched, key, state, actions):
+        def bcast(x, batched):
+            return x if batched else jnp.broadcast_to(x, (axis_size,) + jnp.shape(x))
+
+        key, state, actions = jax.tree.map(bcast, (key, state, actions), tuple(in_batched))
+        obs, next_state, rewards, done, info = jax.vmap(env.step)(key, state, actions)
+
+        def with_reset(_):
+            obs_reset, state_reset = jax.vmap(env.reset)(key)
+            new_state = jax.tree.map(lambda r, s: _select(done, r, s), state_reset, next_state)
+            return _select(done, obs_reset, obs), new_state
+
+        new_obs, new_state = jax.lax.cond(
+            jnp.any(done), with_reset, lambda _: (obs, next_state), None
+        )
+        info = dict(info)
+        info["next_obs"] = obs
+        out = (new_obs, new_state, rewards, done, info)
+        return out, jax.tree.map(lambda _: True, out)
+
+    return fn
 
 
 def render(env: ParticleEnv, state, size: int = 400):

@@ -107,3 +107,40 @@ def test_state_from_arrays_roundtrip_co_comm():
     np.testing.assert_allclose(np.asarray(s2.comm[0]), [0, 1, 0])
     d2 = np.sum((pos[1] - pos[4]) ** 2)
     np.testing.assert_allclose(np.asarray(rew), [-d2, -d2], rtol=1e-6)
+
+
+@pytest.mark.parametrize("name", ["co_comm", "rover_tower"])
+def test_vmapped_autoreset_matches_per_env_semantics(name):
+    # envs at different times: some reach the limit this step, some do not
+    env = envs_jax.make(name, episode_length=3)
+    n_env = 6
+    keys = jax.random.split(jax.random.PRNGKey(4), n_env)
+    _, states = jax.vmap(env.reset)(keys)
+    states = states.replace(t=jnp.array([0, 1, 2, 2, 1, 2], jnp.int32))
+    acts = jnp.full((n_env, env.num_agents), 3, jnp.int32)
+    auto = jax.jit(jax.vmap(lambda k, s, a: envs_jax.step_autoreset(env, k, s, a)))
+    obs, st, rew, done, info = auto(keys, states, acts)
+    np.testing.assert_array_equal(np.asarray(done), [False, False, True, True, False, True])
+    for e in range(n_env):
+        s_e = jax.tree.map(lambda x, e=e: x[e], states)
+        o1, s1, r1, d1, _ = jax.jit(env.step)(keys[e], s_e, acts[e])
+        o0, s0 = jax.jit(env.reset)(keys[e])
+        np.testing.assert_allclose(np.asarray(info["next_obs"][e]), np.asarray(o1), atol=1e-6)
+        np.testing.assert_allclose(np.asarray(rew[e]), np.asarray(r1), atol=1e-6)
+        want_obs, want_pos = (o0, s0.pos) if bool(d1) else (o1, s1.pos)
+        np.testing.assert_allclose(np.asarray(obs[e]), np.asarray(want_obs), atol=1e-6)
+        np.testing.assert_allclose(np.asarray(st.pos[e]), np.asarray(want_pos), atol=1e-6)
+        assert int(st.t[e]) == (0 if bool(d1) else int(s1.t))
+    # no env done: the reset branch is skipped, the result is the plain step
+    states2 = states.replace(t=jnp.zeros((n_env,), jnp.int32))
+    obs2, st2, _, done2, info2 = auto(keys, states2, acts)
+    assert not np.any(np.asarray(done2))
+    np.testing.assert_array_equal(np.asarray(obs2), np.asarray(info2["next_obs"]))
+    # unbatched actions (in_axes None) and a nested vmap give the same results
+    auto_b = jax.vmap(lambda k, s: envs_jax.step_autoreset(env, k, s, acts[0]))
+    o_b, *_ = jax.jit(auto_b)(keys, states)
+    np.testing.assert_allclose(np.asarray(o_b), np.asarray(obs), atol=1e-6)
+    nested = jax.jit(jax.vmap(jax.vmap(lambda k, s, a: envs_jax.step_autoreset(env, k, s, a))))
+    resh = lambda x: x.reshape((2, 3) + x.shape[1:])
+    o_n, *_ = nested(resh(keys), jax.tree.map(resh, states), resh(acts))
+    np.testing.assert_allclose(np.asarray(o_n).reshape(obs.shape), np.asarray(obs), atol=1e-6)
