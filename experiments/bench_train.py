@@ -56,7 +56,7 @@ def _timed(fn) -> float:
     return time.perf_counter() - t
 
 
-def bench_variant(task: str, variant: str, extra=()) -> dict:
+def bench_variant(task: str, variant: str, extra=(), reps: int = 2) -> dict:
     from c2e_jax.cli import parse_args
     from c2e_jax.trainer import make_train
     from experiments.bench_update import update_flops
@@ -79,11 +79,14 @@ def bench_variant(task: str, variant: str, extra=()) -> dict:
         if int(state.t) >= B:  # every cycle of the next chunk runs
             break
     compile_s = time.perf_counter() - t0
-    u0 = int(state.updates)
-    t1 = time.perf_counter()
-    state, logs = tr.run_chunk(state, n)
-    jax.block_until_ready(state)
-    wall = time.perf_counter() - t1
+    walls = []
+    for _ in range(reps):  # best of `reps` timed chunks (other load only adds time)
+        u0 = int(state.updates)
+        t1 = time.perf_counter()
+        state, logs = tr.run_chunk(state, n)
+        jax.block_until_ready(state)
+        walls.append(time.perf_counter() - t1)
+    wall = min(walls)
     episodes = n * E
     updates = int(state.updates) - u0
     flops = update_flops(tr.lcfg, tr.spec, B)["total"] * updates * cfg.num_runs
@@ -100,7 +103,7 @@ def run(tasks=TASKS, variants=tuple(VARIANTS), extra=()) -> dict:
     res["train.peak_gflops"] = peak / 1e9
     for task in tasks:
         for v in variants:
-            out = bench_variant(task, v, extra)
+            out = bench_variant(task, v, extra, reps=1 if "seeds5" in v else 2)
             res[f"train.{task}.{v}.s_per_episode"] = out["s_per_episode"]
             if v == "K5":
                 p2 = peak_flops()  # re-measure next to the run, keep the best
