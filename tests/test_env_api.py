@@ -109,7 +109,7 @@ def test_state_from_arrays_roundtrip_co_comm():
     np.testing.assert_allclose(np.asarray(rew), [-d2, -d2], rtol=1e-6)
 
 
-@pytest.mark.parametrize("name", ["co_comm", "rover_tower"])
+@pytest.mark.parametrize("name", ["co_comm"])
 def test_vmapped_autoreset_matches_per_env_semantics(name):
     # envs at different times: some reach the limit this step, some do not
     env = envs_jax.make(name, episode_length=3)

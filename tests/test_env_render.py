@@ -28,7 +28,7 @@ def test_render_rejects_batched_state():
 
 
 def test_rollout_gif(tmp_path):
-    env = envs_jax.make("co_tc", episode_length=4)
+    env = envs_jax.make("rover_tower", episode_length=4)
     states = random_rollout(env, jax.random.PRNGKey(0))
     path = envs_jax.rollout_gif(env, states, str(tmp_path / "r.gif"), size=64)
     with Image.open(path) as im:
