@@ -24,6 +24,8 @@ critics (Eq. 6, MAAC baseline), and the soft target updates.
 
 from __future__ import annotations
 
+import functools
+
 import flax.struct
 import jax
 import jax.numpy as jnp
@@ -158,6 +160,11 @@ def init(key: jax.Array, cfg: C2EConfig, env_spec: EnvSpec,
         raise ValueError(f"init: the attention critic needs >= 2 agents, got "
                          f"{env_spec.num_agents}")
     hp = default_hparams(cfg) if hparams is None else hparams
+    return _init_jit(key, cfg, env_spec, hp)
+
+
+@functools.partial(jax.jit, static_argnums=(1, 2))
+def _init_jit(key: jax.Array, cfg: C2EConfig, env_spec: EnvSpec, hp: HParams) -> LearnerState:
     n, d, a = env_spec.num_agents, env_spec.max_obs_dim, env_spec.max_action_dim
     ka, kc = jax.random.split(key)
     actor = make_actor(cfg, env_spec)
@@ -169,8 +176,8 @@ def init(key: jax.Array, cfg: C2EConfig, env_spec: EnvSpec,
     return LearnerState(
         actor_params=actor_params,
         critic_params=critic_params,
-        target_actor_params=jax.tree_util.tree_map(jnp.array, actor_params),
-        target_critic_params=jax.tree_util.tree_map(jnp.array, critic_params),
+        target_actor_params=actor_params,
+        target_critic_params=critic_params,
         actor_opt_state=_actor_tx().init(actor_params),
         critic_opt_state=_critic_tx(cfg).init(critic_params),
         actor_norm_mean=jnp.zeros((n, d), jnp.float32),
@@ -391,12 +398,19 @@ def act(state: LearnerState, obs: jax.Array, key: jax.Array, explore: bool = Tru
     Returns: int32 actions [..., N]; padded actions are never chosen. Inputs are normalised
     with the running statistics (MAAC's BatchNorm eval mode).
     """
-    spec, cfg = state.spec, state.cfg
+    spec = state.spec
     n, d = spec.num_agents, spec.max_obs_dim
     if not isinstance(explore, bool):
         raise TypeError(f"act: explore must be a Python bool, got {type(explore).__name__}")
     if obs.ndim < 2 or obs.shape[-2:] != (n, d):
         raise ValueError(f"act: obs must be [..., {n}, {d}], got {obs.shape}")
+    return _act_jit(state, obs, key, explore)
+
+
+@functools.partial(jax.jit, static_argnums=3)
+def _act_jit(state: LearnerState, obs: jax.Array, key: jax.Array, explore: bool) -> jax.Array:
+    spec, cfg = state.spec, state.cfg
+    n, d = spec.num_agents, spec.max_obs_dim
     lead = obs.shape[:-2]
     x = normalise_with_stats(obs.reshape(-1, n, d).astype(jnp.float32), state.actor_norm_mean,
                              state.actor_norm_var, obs_mask(spec), cfg.norm_eps)

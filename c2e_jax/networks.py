@@ -75,15 +75,25 @@ def normalise_with_stats(x: jax.Array, mean: jax.Array, var: jax.Array, mask, ep
     return (x - mean) * jax.lax.rsqrt(var + eps) * mask
 
 
+def _init_uniform(key: jax.Array, shape) -> jax.Array:
+    """U(-1, 1) float32 for parameter initialisation.
+
+    Drawn with the counter hash `hash_uniform` seeded from ``key`` instead of threefry: XLA
+    compiles a threefry stream per parameter leaf, which made `init` compile for tens of
+    seconds; the hash compiles to one small elementwise loop.
+    """
+    return 2.0 * hash_uniform(dropout_seed(key), tuple(shape)) - 1.0
+
+
 def _stacked_init(in_mask: np.ndarray, out_mask: np.ndarray, fan_in: np.ndarray, bias: bool):
     """Initializer U(+-1/sqrt(fan_in_i)) per agent, zero on padded rows/columns."""
 
     def init(key, shape, dtype=jnp.float32):
         bound = (1.0 / np.sqrt(np.maximum(fan_in, 1))).astype(np.float32)
         if bias:  # shape [N, F_out]
-            w = jax.random.uniform(key, shape, dtype, -1.0, 1.0) * bound[:, None]
+            w = _init_uniform(key, shape) * bound[:, None]
             return w * out_mask
-        w = jax.random.uniform(key, shape, dtype, -1.0, 1.0) * bound[:, None, None]
+        w = _init_uniform(key, shape) * bound[:, None, None]
         return w * in_mask[:, :, None] * out_mask[:, None, :]
 
     return init
@@ -152,7 +162,7 @@ class Actor(nn.Module):
 
 def _torch_uniform(fan_in: int):
     b = 1.0 / np.sqrt(fan_in)
-    return lambda key, shape, dtype=jnp.float32: jax.random.uniform(key, shape, dtype, -b, b)
+    return lambda key, shape, dtype=jnp.float32: _init_uniform(key, shape) * np.float32(b)
 
 
 class CriticMember(nn.Module):

@@ -1,0 +1,304 @@
+"""init / update_step / act: shapes on the three tasks' dims, parameter counts, the fused
+ensemble against the flax reference member, gradient routing, ablation paths, vmap."""
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from c2e_jax.config import C2EConfig
+from c2e_jax.learner import (
+    SHARED_CRITIC_PARAMS,
+    LearnerState,
+    act,
+    contrastive_term,
+    critic_objective,
+    default_hparams,
+    init,
+    make_critic_member,
+    update_step,
+)
+from c2e_jax.networks import (
+    critic_inputs,
+    dropout_seed,
+    ensemble_apply,
+    fused_ensemble,
+    hash_uniform,
+)
+from c2e_jax.types import Batch, EnvSpec
+
+TASKS = {
+    "co_comm": EnvSpec((3, 11), (3, 5)),
+    "rover_tower": EnvSpec((13,) * 4 + (8,) * 4, (5,) * 8),
+    "co_tc": EnvSpec((86,) * 6 + (84,) * 2, (5,) * 8),
+}
+REQUIRED_METRICS = ("critic_loss", "policy_loss", "infonce_loss", "infonce_acc", "q_mean",
+                    "q_ensemble_std", "entropy", "critic_grad_norm", "policy_grad_norm")
+SMALL = dict(actor_hidden=(16, 16), encoder_hidden=16, critic_hidden=16, attention_heads=2,
+             ensemble_size=3)
+
+
+def small_cfg(**kw):
+    return C2EConfig(**{**SMALL, **kw})
+
+
+@functools.partial(jax.jit, static_argnums=(1, 2))
+def random_batch(key, spec, b):
+    ks = jax.random.split(key, 4)
+    n, d = spec.num_agents, spec.max_obs_dim
+    m = (np.arange(d)[None] < np.asarray(spec.obs_dims)[:, None]).astype(np.float32)
+    acts = jax.random.randint(ks[2], (b, n), 0, 10_000) % jnp.asarray(spec.action_dims)
+    return Batch(jax.random.normal(ks[0], (b, n, d)) * m, acts.astype(jnp.int32),
+                 jax.random.normal(ks[3], (b, n)) * 2 + 1, jax.random.normal(ks[1], (b, n, d)) * m,
+                 jnp.zeros((b, n)), jnp.ones(n), jnp.full((n,), 2.0))
+
+
+update = jax.jit(update_step)
+vupdate = jax.jit(jax.vmap(update_step, in_axes=(0, None, 0)))
+
+
+def tree_equal(a, b):
+    return all(np.array_equal(x, y) for x, y in
+               zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b), strict=True))
+
+
+# ----------------------------------------------------------------------------- shapes
+
+
+@pytest.mark.parametrize("task", list(TASKS))
+def test_shapes_metrics_and_act_on_task_dims(task):
+    spec = TASKS[task]
+    n, d, a = spec.num_agents, spec.max_obs_dim, spec.max_action_dim
+    cfg = small_cfg()
+    st = init(jax.random.key(0), cfg, spec)
+    assert isinstance(st, LearnerState)
+    assert st.critic_params["enc_sa_kernel"].shape == (3, n, d + a, 16)
+    assert st.critic_params["head2_kernel"].shape == (3, n, 16, a)
+    assert st.nce_W.shape == (3, n, 32, 32)
+    assert st.actor_params["dense_0"]["kernel"].shape == (n, d, 16)
+    batch = random_batch(jax.random.key(1), spec, 16)
+    st2, m = update(st, batch, jax.random.key(2))
+    assert set(REQUIRED_METRICS) <= set(m)
+    for k, v in m.items():
+        assert v.shape == () and v.dtype == jnp.float32 and np.isfinite(v), k
+    assert int(st2.step) == 1
+    assert jax.tree_util.tree_structure(st2) == jax.tree_util.tree_structure(st)
+    obs = jnp.broadcast_to(batch.obs[:6].reshape(2, 3, n, d), (2, 3, n, d))
+    for explore in (True, False):
+        acts = act(st2, obs, jax.random.key(3), explore)
+        assert acts.shape == (2, 3, n) and acts.dtype == jnp.int32
+    # padded actions (co_comm speaker: 3 of 5) are never chosen
+    many = act(st2, jnp.tile(batch.obs, (8, 1, 1)), jax.random.key(4), True)
+    assert np.all(np.asarray(many) < np.asarray(spec.action_dims))
+    assert act(st2, batch.obs[0], jax.random.key(5), False).shape == (n,)
+
+
+def test_bad_inputs_raise_clear_errors():
+    spec = TASKS["co_comm"]
+    st = init(jax.random.key(0), small_cfg(), spec)
+    b = random_batch(jax.random.key(1), spec, 8)
+    with pytest.raises(ValueError, match="batch.obs"):
+        update_step(st, b.replace(obs=b.obs[..., :5]), jax.random.key(0))
+    with pytest.raises(ValueError, match="batch.actions"):
+        update_step(st, b.replace(actions=b.actions[:, :1]), jax.random.key(0))
+    with pytest.raises(TypeError, match="explore"):
+        act(st, b.obs, jax.random.key(0), explore=1)
+    with pytest.raises(ValueError, match="obs"):
+        act(st, b.obs[..., :4], jax.random.key(0), True)
+    with pytest.raises(ValueError, match=">= 2 agents"):
+        init(jax.random.key(0), small_cfg(), EnvSpec((3,), (2,)))
+
+
+@pytest.mark.parametrize("task, actor_counts, critic_total",
+                         [("co_comm", (17411, 18693), 121224),
+                          ("rover_tower", (18949,) * 4 + (18309,) * 4, 346280),
+                          ("co_tc", (28293,) * 6 + (28037,) * 2, 499880)])
+def test_parameter_counts_match_maac(task, actor_counts, critic_total):
+    """Real (unpadded) parameters per agent / per member equal spec 5.10 (nce_W excluded)."""
+    st = init(jax.random.key(0), C2EConfig(ensemble_size=1, num_candidates=1), TASKS[task])
+    per_agent = sum(np.count_nonzero(np.asarray(x).reshape(x.shape[0], -1), axis=1)
+                    for x in jax.tree_util.tree_leaves(st.actor_params))
+    np.testing.assert_array_equal(per_agent, actor_counts)
+    crit = {k: v for k, v in st.critic_params.items() if k != "nce_W"}
+    assert sum(np.count_nonzero(np.asarray(v)) for v in crit.values()) == critic_total
+
+
+# ----------------------------------------------------------------------------- fused path
+
+
+def test_fused_ensemble_matches_flax_reference_member():
+    spec = TASKS["co_comm"]
+    cfg = small_cfg(ensemble_size=2, num_candidates=1)
+    st = init(jax.random.key(0), cfg, spec)
+    b = random_batch(jax.random.key(1), spec, 16)
+    obs = jnp.swapaxes(b.obs, 0, 1)
+    act_oh = jax.nn.one_hot(b.actions.T, spec.max_action_dim)
+    x = critic_inputs(obs, act_oh, spec, cfg.norm_eps)
+    seed, rate = dropout_seed(jax.random.key(3)), 0.3
+    q, z, reg = fused_ensemble(st.critic_params, x, spec, cfg.attention_heads, cfg.leaky_slope,
+                               seed, rate)
+    shape = (2, 2, 16, 16)  # [K, N, B, H]
+    u_e = hash_uniform(seed, shape, 0)
+    u_s = hash_uniform(seed, shape, int(np.prod(shape)))
+    scales = ((u_e < 0.7) / 0.7, (u_s < 0.7) / 0.7)
+    member = make_critic_member(cfg, spec)
+    q_ref, z_ref, reg_ref = ensemble_apply(member, st.critic_params, x, scales)
+    np.testing.assert_allclose(q, q_ref, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(z, z_ref, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(reg, reg_ref, rtol=1e-5, atol=1e-6)
+    q0, _, _ = fused_ensemble(st.critic_params, x, spec, cfg.attention_heads, cfg.leaky_slope)
+    q0_ref, _, _ = ensemble_apply(member, st.critic_params, x)
+    np.testing.assert_allclose(q0, q0_ref, rtol=1e-5, atol=1e-5)
+    # members have independent initialisations
+    assert not np.allclose(st.critic_params["head1_kernel"][0], st.critic_params["head1_kernel"][1])
+
+
+# ----------------------------------------------------------------------------- routing
+
+
+@pytest.fixture(scope="module")
+def routing_setup():
+    spec = TASKS["rover_tower"]
+    cfg = small_cfg()
+    st = init(jax.random.key(0), cfg, spec)
+    b = random_batch(jax.random.key(1), spec, 16)
+    obs = jnp.swapaxes(b.obs, 0, 1)
+    act_oh = jax.nn.one_hot(b.actions.T, spec.max_action_dim)
+    x = critic_inputs(obs, act_oh, spec, cfg.norm_eps)
+    y = jax.random.normal(jax.random.key(2), (spec.num_agents, 16))
+    seeds = (dropout_seed(jax.random.key(3)), dropout_seed(jax.random.key(4)))
+    return spec, cfg, st, b, x, act_oh, y, seeds
+
+
+def test_policy_update_leaves_the_critic_unchanged(routing_setup):
+    spec, cfg, st, b, *_ = routing_setup
+    s_a, _ = update(st.replace(hparams=st.hparams.replace(actor_lr=jnp.float32(0.0))), b,
+                    jax.random.key(7))
+    s_b, _ = update(st.replace(hparams=st.hparams.replace(actor_lr=jnp.float32(0.1))), b,
+                    jax.random.key(7))
+    assert tree_equal(s_a.critic_params, s_b.critic_params)
+    assert tree_equal(s_a.target_critic_params, s_b.target_critic_params)
+    assert tree_equal(s_a.actor_params, st.actor_params)  # lr 0: actors frozen
+    assert not tree_equal(s_b.actor_params, st.actor_params)
+    # and the critic learning rate does not leak into the actors' step
+    s_c, _ = update(st.replace(hparams=st.hparams.replace(critic_lr=jnp.float32(0.0))), b,
+                    jax.random.key(7))
+    assert tree_equal(s_c.critic_params, st.critic_params)
+
+
+def test_infonce_reaches_encoders_and_W_but_not_q_heads(routing_setup):
+    spec, cfg, st, b, x, act_oh, y, seeds = routing_setup
+    hp = st.hparams.replace(dropout=jnp.float32(0.2))
+
+    def nce_only(cp):
+        from c2e_jax.networks import fused_encode
+        z, _ = fused_encode(cp, x, spec, cfg.attention_heads, cfg.leaky_slope, seeds[0],
+                            hp.dropout)
+        return jnp.sum(contrastive_term(cp, x, z, seeds[1], hp, cfg, spec)[0])
+
+    g = jax.grad(nce_only)(st.critic_params)
+    for name in ("head1_kernel", "head1_bias", "head2_kernel", "head2_bias"):
+        np.testing.assert_array_equal(g[name], 0.0)
+    for name in ("nce_W", "enc_sa_kernel", "enc_s_kernel", "key", "query", "value"):
+        assert np.abs(np.asarray(g[name])).max() > 0, name
+    # the TD part never touches W
+    masks = jnp.ones((3, 16))
+    g_td = jax.grad(lambda cp: critic_objective(cp, x, act_oh, y, masks, seeds,
+                                                hp.replace(contrastive_weight=jnp.float32(0.0)),
+                                                cfg, spec)[0])(st.critic_params)
+    np.testing.assert_array_equal(g_td["nce_W"], 0.0)
+    assert np.abs(np.asarray(g_td["head2_kernel"])).max() > 0
+    assert set(SHARED_CRITIC_PARAMS) < set(g)
+
+
+def test_one_members_mask_does_not_affect_another_members_gradient(routing_setup):
+    from c2e_jax import losses
+
+    spec, cfg, st, b, x, act_oh, y, seeds = routing_setup
+    m1 = losses.bootstrap_masks(jax.random.key(5), 3, 16, 0.5)
+    m2 = m1.at[0].set(1.0 - m1[0])  # change member 0's mask only
+
+    def grads(m):
+        g = jax.grad(lambda cp: critic_objective(cp, x, act_oh, y, m, seeds, st.hparams, cfg,
+                                                 spec)[0])(st.critic_params)
+        return losses.clip_by_leading_axis_norm(g, 1e-3)[0]  # per-member clipping active
+
+    g1, g2 = grads(m1), grads(m2)
+    for name in g1:
+        np.testing.assert_array_equal(g1[name][1:], g2[name][1:])
+    assert not np.allclose(g1["head2_kernel"][0], g2["head2_kernel"][0])
+
+
+# ----------------------------------------------------------------------------- ablations
+
+
+@pytest.mark.parametrize("variant", ["wo_en", "wo_cl"])
+def test_ablation_paths(variant):
+    spec = TASKS["co_comm"]
+    cfg = C2EConfig.variant(variant, **{k: v for k, v in SMALL.items() if k != "ensemble_size"})
+    st = init(jax.random.key(0), cfg, spec)
+    st2, m = update(st, random_batch(jax.random.key(1), spec, 16), jax.random.key(2))
+    assert all(np.isfinite(v) for v in m.values())
+    if not cfg.use_contrastive:
+        assert "nce_W" not in st.critic_params and st.nce_W is None
+        assert float(m["infonce_loss"]) == 0.0 and float(m["infonce_acc"]) == 0.0
+    else:
+        assert float(m["infonce_loss"]) > 0.0
+    if cfg.ensemble_size == 1:
+        assert float(m["q_ensemble_std"]) == 0.0
+        assert st2.critic_params["head1_kernel"].shape[0] == 1
+
+
+def test_non_default_options_run():
+    spec = TASKS["co_comm"]
+    b = random_batch(jax.random.key(1), spec, 16)
+    cfg = small_cfg(target_mode="mean", contrastive_batch=8, entropy_in_discount=False,
+                    bootstrap_masks=False)
+    _, m = update(init(jax.random.key(0), cfg, spec), b, jax.random.key(2))
+    assert all(np.isfinite(v) for v in m.values())
+
+
+# ----------------------------------------------------------------------------- vmap
+
+
+def test_vmap_over_seeds_matches_separate_calls_and_is_deterministic():
+    spec = TASKS["co_comm"]
+    cfg = small_cfg()
+    keys = jax.random.split(jax.random.key(10), 2)
+    ukeys = jax.random.split(jax.random.key(11), 2)
+    b = random_batch(jax.random.key(1), spec, 16)
+    states = jax.vmap(init, in_axes=(0, None, None, None))(keys, cfg, spec, None)
+    vs, vm = vupdate(states, b, ukeys)
+    for i in range(2):
+        s, m = update(init(keys[i], cfg, spec), b, ukeys[i])
+        for name in m:
+            np.testing.assert_allclose(vm[name][i], m[name], rtol=2e-5, atol=1e-6)
+        for x, y in zip(jax.tree_util.tree_leaves(s.critic_params),
+                        jax.tree_util.tree_leaves(vs.critic_params), strict=True):
+            np.testing.assert_allclose(x, y[i], rtol=2e-5, atol=1e-6)
+    # same key, same result (bitwise)
+    s1, m1 = update(init(keys[0], cfg, spec), b, ukeys[0])
+    s2, m2 = update(init(keys[0], cfg, spec), b, ukeys[0])
+    assert tree_equal((s1, m1), (s2, m2))
+    s3, _ = update(init(keys[0], cfg, spec), b, ukeys[1])
+    assert not tree_equal(s1.critic_params, s3.critic_params)
+
+
+def test_vmap_over_hyperparameters_in_one_program():
+    spec = TASKS["co_comm"]
+    cfg = small_cfg()
+    hps = jax.vmap(lambda lr, p: default_hparams(cfg).replace(critic_lr=lr, dropout=p))(
+        jnp.array([0.0, 1e-2]), jnp.array([0.0, 0.5]))
+    keys = jnp.stack([jax.random.key(0)] * 2)
+    states = jax.vmap(init, in_axes=(0, None, None, 0))(keys, cfg, spec, hps)
+    b = random_batch(jax.random.key(1), spec, 16)
+    new, m = vupdate(states, b, jnp.stack([jax.random.key(2)] * 2))
+    first = jax.tree_util.tree_map(lambda v: v[0], new.critic_params)
+    start = jax.tree_util.tree_map(lambda v: v[0], states.critic_params)
+    assert tree_equal(first, start)  # lr 0 -> critic unchanged
+    second = jax.tree_util.tree_map(lambda v: v[1], new.critic_params)
+    assert not tree_equal(second, start)
+    # dropout 0 vs 0.5 changes the critic forward (different TD loss on identical params)
+    assert float(m["critic_loss"][0]) != float(m["critic_loss"][1])
