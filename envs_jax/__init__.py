@@ -36,6 +36,7 @@ __all__ = [
     "TASKS",
     "make",
     "step_autoreset",
+    "step_autoreset_select",
     "render",
     "rollout_gif",
 ]
@@ -100,18 +101,24 @@ def _select(done, a, b):
     return jnp.where(done.reshape(done.shape + (1,) * (a.ndim - done.ndim)), a, b)
 
 
+def step_autoreset_select(env: ParticleEnv, key: jax.Array, state, actions: jax.Array):
+    """Same results as ``step_autoreset``, without the custom batching rule.
+
+    Under ``jax.vmap`` every env then computes a reset at every step and selects (what a
+    plain vmap of a branch does). Kept for comparison in the benchmark.
+    """
+    obs, next_state, rewards, done, info = env.step(key, state, actions)
+    obs_reset, state_reset = env.reset(key)
+    new_state = jax.tree.map(lambda r, s: jnp.where(done, r, s), state_reset, next_state)
+    new_obs = jnp.where(done, obs_reset, obs)
+    info = dict(info)
+    info["next_obs"] = obs
+    return new_obs, new_state, rewards, done, info
+
+
 @functools.cache
 def _autoreset_fn(env: ParticleEnv):
-    def single(key, state, actions):
-        obs, next_state, rewards, done, info = env.step(key, state, actions)
-        obs_reset, state_reset = env.reset(key)
-        new_state = jax.tree.map(lambda r, s: jnp.where(done, r, s), state_reset, next_state)
-        new_obs = jnp.where(done, obs_reset, obs)
-        info = dict(info)
-        info["next_obs"] = obs
-        return new_obs, new_state, rewards, done, info
-
-    fn = jax.custom_batching.custom_vmap(single)
+    fn = jax.custom_batching.custom_vmap(functools.partial(step_autoreset_select, env))
 
     @fn.def_vmap
     def rule(axis_size, in_batched, key, state, actions):

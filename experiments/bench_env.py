@@ -2,7 +2,10 @@
 
 For each task and E in (1, 64, 1024) parallel envs: random actions and
 ``envs_jax.step_autoreset`` inside one jitted ``lax.scan`` of T steps; steps/s = E * T / time
-of a compiled call (best of ``REPEATS``), compile time reported separately. The peer, in the
+of a compiled call (best of ``REPEATS``), compile time reported separately. Keys
+``env.<task>_select_reset.*`` (largest E only) time the same loop with
+``step_autoreset_select``, which computes a reset for every env at every step as JaxMARL does.
+The peer, in the
 same run and under identical conditions (same E, T, key handling, checksum of obs and rewards
 so nothing is dead-code eliminated, auto-reset as it provides): JaxMARL's
 ``MPE_simple_speaker_listener_v4``. For scale: mpe2's numpy ``simple_speaker_listener_v4``
@@ -38,10 +41,15 @@ def _random_actions(key, n_env: int, dims: jax.Array) -> jax.Array:
     return (bits % dims.astype(jnp.uint32)).astype(jnp.int32)
 
 
-def ours_runner(env, n_env: int, n_steps: int):
-    """Jitted (key) -> checksum: reset E envs, then n_steps random auto-reset steps."""
+def ours_runner(env, n_env: int, n_steps: int, select_reset: bool = False):
+    """Jitted (key) -> checksum: reset E envs, then n_steps random auto-reset steps.
+
+    ``select_reset``: use ``step_autoreset_select`` (every env computes a reset at every
+    step, as JaxMARL does) instead of ``step_autoreset`` (reset only when some env is done).
+    """
     dims = jnp.asarray(env.action_dims)
-    step = jax.vmap(lambda k, s, a: envs_jax.step_autoreset(env, k, s, a))
+    auto = envs_jax.step_autoreset_select if select_reset else envs_jax.step_autoreset
+    step = jax.vmap(lambda k, s, a: auto(env, k, s, a))
 
     def run(key):
         key, k0 = jax.random.split(key)
@@ -126,6 +134,9 @@ def run(tasks=("co_comm", "rover_tower", "co_tc"), envs=ENVS, peers: bool = True
     for n_env in envs:
         n_steps = STEPS.get(n_env, 100)
         runners = {t: ours_runner(envs_jax.make(t), n_env, n_steps) for t in tasks}
+        if n_env == max(envs):  # the same with a reset computed at every step, for comparison
+            runners.update({f"{t}_select_reset": ours_runner(envs_jax.make(t), n_env, n_steps,
+                                                             select_reset=True) for t in tasks})
         if peers:
             runners["jaxmarl"] = jaxmarl_runner(n_env, n_steps)
         compiled = {}
@@ -146,6 +157,10 @@ def run(tasks=("co_comm", "rover_tower", "co_tc"), envs=ENVS, peers: bool = True
             ratio = best["jaxmarl"] / best["co_comm"]
             out[f"env.co_comm.ratio_vs_jaxmarl.E{n_env}"] = round(ratio, 3)
             _log(f"co_comm / jaxmarl at E={n_env}: {ratio:.2f}x")
+            if "co_comm_select_reset" in best:
+                r2 = best["jaxmarl"] / best["co_comm_select_reset"]
+                out[f"env.co_comm_select_reset.ratio_vs_jaxmarl.E{n_env}"] = round(r2, 3)
+                _log(f"co_comm (reset every step) / jaxmarl at E={n_env}: {r2:.2f}x")
     if peers:
         sps = mpe2_numpy_steps_per_s()
         out["env.mpe2_numpy.steps_per_s.E1"] = round(sps, 1)
