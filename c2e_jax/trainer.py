@@ -24,6 +24,7 @@ import functools
 import math
 from typing import Any
 
+import chex
 import flax.struct
 import jax
 import jax.numpy as jnp
@@ -150,12 +151,16 @@ def _program(env, learner, lcfg, spec: EnvSpec, E: int, C: int, spu: int, nup: i
     def reset_envs(run: RunState):
         key, k = jax.random.split(run.key)
         obs, es = jax.vmap(env.reset)(jax.random.split(k, E))            # [E, N, D]
+        chex.assert_shape(obs, (E, N, D))
         return run.replace(key=key), obs, es
 
     def env_step(run: RunState, obs, es):
         key, ka, ks = jax.random.split(run.key, 3)
         actions = learner.act(run.learner, obs, ka, True)                # [E, N]
+        chex.assert_shape(actions, (E, N))
         nobs, es, rew, _done, _info = jax.vmap(env.step)(jax.random.split(ks, E), es, actions)
+        chex.assert_shape([nobs], (E, N, D))
+        chex.assert_shape([rew], (E, N))
         buf = replay.add(run.buffer, obs, actions, rew, nobs)
         return run.replace(key=key, buffer=buf), nobs, es, rew.astype(jnp.float32)
 
