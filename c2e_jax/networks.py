@@ -419,5 +419,6 @@ def fused_similarity(params: dict, anchor: jax.Array, positive: jax.Array, tempe
     anchor, positive [K, N, Bc, E] -> (logits [K, N, Bc, Bc] = a W p^T / tau,
     positive logits [K, N, Bc] = diagonal, computed directly as sum(a W * p)).
     """
-    aw = jnp.einsum("knbe,knef->knbf", anchor, params["nce_W"]) / temperature
+    # 1/tau folded into W ([K, N, E, E]) rather than applied to the [K, N, Bc, Bc] logits
+    aw = jnp.einsum("knbe,knef->knbf", anchor, params["nce_W"] / temperature)
     return jnp.einsum("knbf,kncf->knbc", aw, positive), jnp.sum(aw * positive, axis=-1)

@@ -198,16 +198,16 @@ def test_infonce_reaches_encoders_and_W_but_not_q_heads(routing_setup):
                             hp.dropout)
         return jnp.sum(contrastive_term(cp, x, z, seeds[1], hp, cfg, spec)[0])
 
-    g = jax.grad(nce_only)(st.critic_params)
+    g = jax.jit(jax.grad(nce_only))(st.critic_params)
     for name in ("head1_kernel", "head1_bias", "head2_kernel", "head2_bias"):
         np.testing.assert_array_equal(g[name], 0.0)
     for name in ("nce_W", "enc_sa_kernel", "enc_s_kernel", "key", "query", "value"):
         assert np.abs(np.asarray(g[name])).max() > 0, name
     # the TD part never touches W
     masks = jnp.ones((3, 16))
-    g_td = jax.grad(lambda cp: critic_objective(cp, x, act_oh, y, masks, seeds,
+    g_td = jax.jit(jax.grad(lambda cp: critic_objective(cp, x, act_oh, y, masks, seeds,
                                                 hp.replace(contrastive_weight=jnp.float32(0.0)),
-                                                cfg, spec)[0])(st.critic_params)
+                                                cfg, spec)[0]))(st.critic_params)
     np.testing.assert_array_equal(g_td["nce_W"], 0.0)
     assert np.abs(np.asarray(g_td["head2_kernel"])).max() > 0
     assert set(SHARED_CRITIC_PARAMS) < set(g)
@@ -220,6 +220,7 @@ def test_one_members_mask_does_not_affect_another_members_gradient(routing_setup
     m1 = losses.bootstrap_masks(jax.random.key(5), 3, 16, 0.5)
     m2 = m1.at[0].set(1.0 - m1[0])  # change member 0's mask only
 
+    @jax.jit
     def grads(m):
         g = jax.grad(lambda cp: critic_objective(cp, x, act_oh, y, m, seeds, st.hparams, cfg,
                                                  spec)[0])(st.critic_params)
@@ -234,10 +235,16 @@ def test_one_members_mask_does_not_affect_another_members_gradient(routing_setup
 # ----------------------------------------------------------------------------- ablations
 
 
-@pytest.mark.parametrize("variant", ["wo_en", "wo_cl"])
-def test_ablation_paths(variant):
+@pytest.mark.parametrize("variant, extra", [
+    ("wo_en", {"contrastive_batch": 8}),
+    ("wo_cl", {"target_mode": "mean", "entropy_in_discount": False, "bootstrap_masks": False}),
+])
+def test_ablation_paths(variant, extra):
+    """K = 1 ("w/o En") and contrastive_weight = 0 ("w/o CL"), each with other non-default
+    options, run end to end."""
     spec = TASKS["co_comm"]
-    cfg = C2EConfig.variant(variant, **{k: v for k, v in SMALL.items() if k != "ensemble_size"})
+    small = {k: v for k, v in SMALL.items() if k != "ensemble_size"}
+    cfg = C2EConfig.variant(variant, **small, **extra)
     st = init(jax.random.key(0), cfg, spec)
     st2, m = update(st, random_batch(jax.random.key(1), spec, 16), jax.random.key(2))
     assert all(np.isfinite(v) for v in m.values())
@@ -249,15 +256,8 @@ def test_ablation_paths(variant):
     if cfg.ensemble_size == 1:
         assert float(m["q_ensemble_std"]) == 0.0
         assert st2.critic_params["head1_kernel"].shape[0] == 1
-
-
-def test_non_default_options_run():
-    spec = TASKS["co_comm"]
-    b = random_batch(jax.random.key(1), spec, 16)
-    cfg = small_cfg(target_mode="mean", contrastive_batch=8, entropy_in_discount=False,
-                    bootstrap_masks=False)
-    _, m = update(init(jax.random.key(0), cfg, spec), b, jax.random.key(2))
-    assert all(np.isfinite(v) for v in m.values())
+    else:
+        assert float(m["q_ensemble_std"]) > 0.0
 
 
 # ----------------------------------------------------------------------------- vmap
