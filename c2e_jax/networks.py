@@ -319,7 +319,7 @@ def count_params(tree) -> int:
 # stacked parameters produced by `CriticMember.init` (vmapped over K). They compute exactly what
 # `ensemble_apply(member, ...)` computes (tested), but are laid out for XLA: the shared critic
 # input is broadcast over K so that every per-agent layer is one [K*N]-batched matmul, keys and
-# values of all heads come from one matmul, and dropout masks come from a cheap counter hash
+# values of all heads come from one matmul each, and dropout masks come from a cheap counter hash
 # instead of the threefry stream (which dominated the step time on CPU).
 
 
@@ -383,10 +383,11 @@ def fused_encode(params: dict, x_sa: jax.Array, spec: EnvSpec, heads: int, slope
     if drop_seed is not None:
         e = hash_dropout(e, drop_seed, rate, 0)
         s = hash_dropout(s, drop_seed, rate, e.size)
-    kv = jnp.einsum("knbh,khf->knbf", e,
-                    jnp.concatenate([params["key"], params["value"]], axis=-1))
-    keys = kv[..., :h].reshape(k_ens, n, b, nh, dk)
-    vals = leaky_relu(kv[..., h:] + params["value_bias"][:, None, None], slope)
+    # keys and values as two matmuls: a fused [H, 2H] matmul is slower end to end on XLA:CPU
+    # (its output slices turn into pads and transposed copies in the backward pass)
+    keys = jnp.einsum("knbh,khf->knbf", e, params["key"]).reshape(k_ens, n, b, nh, dk)
+    vals = leaky_relu(jnp.einsum("knbh,khf->knbf", e, params["value"])
+                      + params["value_bias"][:, None, None], slope)
     vals = vals.reshape(k_ens, n, b, nh, dk)
     q = jnp.einsum("knbh,khf->knbf", s, params["query"]).reshape(k_ens, n, b, nh, dk)
     logits = jnp.einsum("kibhd,kjbhd->kbhij", q, keys)  # [K, B, heads, N, N]

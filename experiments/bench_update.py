@@ -124,7 +124,8 @@ def bench_one(task: str, k: int, reps: int, peak, log=print) -> dict:
     peak_fn, peak_flops = peak
     t_up, t_pk = [], []
     for _ in range(reps):
-        t_pk.append(_time(peak_fn))
+        for _ in range(3):  # the peak is cheap: sample it more often for a stable minimum
+            t_pk.append(_time(peak_fn))
         t_up.append(_time(run_update))
     flops = update_flops(cfg, spec, BATCH)["total"]
     best_up, best_pk = min(t_up), min(t_pk)
