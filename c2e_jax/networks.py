@@ -295,24 +295,6 @@ def ensemble_apply(member: CriticMember, params, x_sa: jax.Array, drop_scales=No
         params, drop_scales)
 
 
-def ensemble_q_head(member: CriticMember, params, z: jax.Array) -> jax.Array:
-    """z [K, N, B, 2H] -> [K, N, B, A]."""
-    return jax.vmap(lambda p, zz: member.apply({"params": p}, zz, method=CriticMember.q_head))(
-        params, z)
-
-
-def ensemble_similarity(member: CriticMember, params, anchor, positive) -> jax.Array:
-    """anchor, positive [K, N, Bc, 2H] -> scores [K, N, Bc, Bc]."""
-    return jax.vmap(lambda p, a, b: member.apply({"params": p}, a, b,
-                                                 method=CriticMember.similarity))(
-        params, anchor, positive)
-
-
-def count_params(tree) -> int:
-    """Number of scalar parameters in a pytree."""
-    return int(sum(np.size(x) for x in jax.tree_util.tree_leaves(tree)))
-
-
 # ----------------------------------------------------------------------------- fast path
 #
 # The functions below evaluate all K members with explicit leading axes [K, N, ...] on the
