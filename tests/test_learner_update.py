@@ -79,6 +79,9 @@ def test_shapes_metrics_and_act_on_task_dims(task):
     assert st.nce_W.shape == (3, n, 32, 32)
     assert st.actor_params["dense_0"]["kernel"].shape == (n, d, 16)
     batch = random_batch(jax.random.key(1), spec, 16)
+    # a dead Co-TC treasure shows up as a -999 entry for one step: must stay finite
+    batch = batch.replace(obs=batch.obs.at[3, 0, 0].set(-999.0),
+                          next_obs=batch.next_obs.at[5, 0, 0].set(-999.0))
     st2, m = update(st, batch, jax.random.key(2))
     assert set(REQUIRED_METRICS) <= set(m)
     for k, v in m.items():
