@@ -318,8 +318,10 @@ def update_step(state: LearnerState, batch: Batch, key: jax.Array):
     q_red = losses.reduce_ensemble_target(q_next, cfg.target_mode, cand)
     y = jax.lax.stop_gradient(losses.critic_target(
         r, done, q_red, logp_next, hp.gamma, hp.alpha, cfg.entropy_in_discount))
+    # Bootstrap masks only diversify an ensemble: a single critic (K = 1, "w/o En") keeps
+    # its whole batch (docs/decisions.md).
     masks = (losses.bootstrap_masks(k_boot, k_ens, b, hp.bootstrap_prob)
-             if cfg.bootstrap_masks else jnp.ones((k_ens, b), jnp.float32))
+             if cfg.bootstrap_masks and k_ens > 1 else jnp.ones((k_ens, b), jnp.float32))
 
     # ---- critic ensemble + InfoNCE: one backward pass
     x_sa = critic_inputs(obs, act_oh, spec, cfg.norm_eps)

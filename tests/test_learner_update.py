@@ -305,3 +305,21 @@ def test_vmap_over_hyperparameters_in_one_program():
     assert not tree_equal(second, start)
     # dropout 0 vs 0.5 changes the critic forward (different TD loss on identical params)
     assert float(m["critic_loss"][0]) != float(m["critic_loss"][1])
+
+
+def test_single_critic_ignores_bootstrap_masks():
+    """K = 1 ("w/o En") trains on the whole batch: bootstrap_prob has no effect, while for
+    K > 1 it changes the update."""
+    spec = TASKS["co_comm"]
+    batch = random_batch(jax.random.key(3), spec, 32)
+    outs = {}
+    for k in (1, 2):
+        cfg = small_cfg(ensemble_size=k, num_candidates=1, contrastive_weight=0.0)
+        for p in (0.3, 1.0):
+            st = init(jax.random.key(0), cfg, spec, default_hparams(cfg, bootstrap_prob=p))
+            new, _ = update(st, batch, jax.random.key(4))
+            outs[k, p] = jax.tree_util.tree_leaves(new.critic_params)
+    for a, b in zip(outs[1, 0.3], outs[1, 1.0], strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert any(not np.array_equal(np.asarray(a), np.asarray(b))
+               for a, b in zip(outs[2, 0.3], outs[2, 1.0], strict=True))
