@@ -7,7 +7,8 @@ share of update cycles: 3 per iteration at T = 25, 12 at T = 100). Keys:
 
   train.<task>.K5.s_per_episode         full C2E-MARL (K = 5, InfoNCE), 1 seed
   train.<task>.K1.s_per_episode         algo=c2e_no_en_cl (MAAC's work), 1 seed
-  train.<task>.K5.seeds5.s_per_episode  K = 5 with 5 seeds vmapped (per episode of each seed)
+  train.<task>.K5.seeds5.s_per_episode  K = 5 with 5 seeds vmapped: wall seconds per episode
+                                        in which all 5 seeds play (/5 = per seed-episode)
   train.<task>.K5.peak_fraction         analytic update FLOPs x updates / wall / matmul peak
   train.<task>.K5.updates_per_episode   gradient updates per episode in the timed chunk
   train.peak_gflops                     dense float32 matmul peak measured in this run
