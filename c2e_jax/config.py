@@ -29,6 +29,21 @@ import math
 TARGET_MODES = ("random_min", "min", "mean")
 
 
+# Named paper variants (Section 5.5 ablations, Table 3 targets, and MAAC's own update) as
+# overrides of the defaults; `C2EConfig.variant` and the trainer's `algo=` presets use these.
+VARIANTS: dict[str, dict] = {
+    "c2e": {},
+    "wo_en": {"ensemble_size": 1, "num_candidates": 1},
+    "wo_cl": {"contrastive_weight": 0.0},
+    "wo_en_cl": {"ensemble_size": 1, "num_candidates": 1, "contrastive_weight": 0.0},
+    "maxmin": {"target_mode": "min"},
+    "average": {"target_mode": "mean"},
+    "maac": {"ensemble_size": 1, "num_candidates": 1, "contrastive_weight": 0.0,
+             "dropout": 0.0, "bootstrap_prob": 1.0, "bootstrap_masks": False,
+             "entropy_in_discount": False},
+}
+
+
 def _is_int(v) -> bool:
     return isinstance(v, int) and not isinstance(v, bool)
 
@@ -171,17 +186,7 @@ class C2EConfig:
         "wo_en_cl" (both), "maxmin" (min over all K), "average" (mean over K),
         "maac" (K=1, no InfoNCE, no dropout, no bootstrap masks, MAAC target form).
         """
-        presets = {
-            "c2e": {},
-            "wo_en": {"ensemble_size": 1, "num_candidates": 1},
-            "wo_cl": {"contrastive_weight": 0.0},
-            "wo_en_cl": {"ensemble_size": 1, "num_candidates": 1, "contrastive_weight": 0.0},
-            "maxmin": {"target_mode": "min"},
-            "average": {"target_mode": "mean"},
-            "maac": {"ensemble_size": 1, "num_candidates": 1, "contrastive_weight": 0.0,
-                     "dropout": 0.0, "bootstrap_prob": 1.0, "bootstrap_masks": False,
-                     "entropy_in_discount": False},
-        }
+        presets = VARIANTS
         if name not in presets:
             raise ValueError(f"C2EConfig.variant: unknown name {name!r}; use one of "
                              f"{tuple(presets)}")

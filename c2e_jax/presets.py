@@ -11,6 +11,8 @@ names); `algo=c2e` is the learner's defaults.
 
 from __future__ import annotations
 
+from c2e_jax.config import VARIANTS
+
 TASKS: dict[str, dict] = {
     "co_comm": {"episode_length": 25, "episodes": 10_000, "buffer_capacity": 1_000_000},
     "rover_tower": {"episode_length": 25, "episodes": 50_000, "buffer_capacity": 1_000_000},
@@ -18,12 +20,12 @@ TASKS: dict[str, dict] = {
 }
 
 ALGOS: dict[str, dict] = {
-    "c2e": {},
-    "c2e_no_en": {"ensemble_size": 1, "num_candidates": 1},
-    "c2e_no_cl": {"contrastive_weight": 0.0},
-    "c2e_no_en_cl": {"ensemble_size": 1, "num_candidates": 1, "contrastive_weight": 0.0},
-    "c2e_maxmin": {"target_mode": "min"},
-    "c2e_average": {"target_mode": "mean"},
+    "c2e": VARIANTS["c2e"],
+    "c2e_no_en": VARIANTS["wo_en"],
+    "c2e_no_cl": VARIANTS["wo_cl"],
+    "c2e_no_en_cl": VARIANTS["wo_en_cl"],
+    "c2e_maxmin": VARIANTS["maxmin"],
+    "c2e_average": VARIANTS["average"],
 }
 
 ALGO_HELP: dict[str, str] = {
