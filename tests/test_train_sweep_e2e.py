@@ -1,0 +1,34 @@
+"""`experiments.sweep` end to end at a tiny size: two variants train, the combined table and
+plot are written, and a second call reuses the finished runs instead of training again."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+
+from experiments import sweep
+
+TINY = ["env=co_comm", "episode_length=10", "n_envs=4", "episodes=16", "chunk_episodes=8",
+        "progress=false", "seeds=2", "algo.actor_hidden=[16,16]", "algo.encoder_hidden=16",
+        "algo.critic_hidden=16", "algo.attention_heads=2", "algo.batch_size=64"]
+
+
+def test_sweep_trains_variants_and_reports(tmp_path):
+    out = str(tmp_path / "sw")
+    res = sweep.run([*TINY, "algos=[c2e,c2e_no_en_cl]", f"out={out}"])
+    assert [r["algo"] for r in res["table"]] == ["c2e", "c2e_no_en_cl"]
+    for algo, k in (("c2e", 5), ("c2e_no_en_cl", 1)):
+        cfg = json.load(open(os.path.join(out, algo, "config.json")))
+        assert json.dumps(cfg).count(f'"ensemble_size": {k}') >= 1
+        summ = json.load(open(os.path.join(out, algo, "summary.json")))
+        assert summ["points"][0]["across_seeds"]["n_seeds"] == 2
+    with open(os.path.join(out, "table.csv")) as f:
+        rows = list(csv.DictReader(f))
+    assert [r["algo"] for r in rows] == ["c2e", "c2e_no_en_cl"]
+    assert all(r["seeds"] == "2" and float(r["r_avg"]) < 0 for r in rows)
+    assert os.path.getsize(os.path.join(out, "curves.png")) > 0
+    mtime = os.path.getmtime(os.path.join(out, "c2e", "metrics.csv"))
+    again = sweep.run([*TINY, "algos=[c2e,c2e_no_en_cl]", f"out={out}"])
+    assert again["table"] == res["table"]
+    assert os.path.getmtime(os.path.join(out, "c2e", "metrics.csv")) == mtime
