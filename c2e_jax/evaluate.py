@@ -10,7 +10,6 @@ per-step reward (mean over agents, steps and episodes) of each mode as one JSON 
 from __future__ import annotations
 
 import json
-import os
 import sys
 
 FIELDS = {
@@ -49,17 +48,10 @@ def load_run(run_dir: str, step: int = -1):
     import jax
 
     from c2e_jax import checkpoint as ck
-    from c2e_jax.cli import ConfigError, TrainConfig
+    from c2e_jax.train import load_run_config
     from c2e_jax.trainer import make_train
 
-    path = os.path.join(run_dir, "config.json")
-    if not os.path.exists(path):
-        raise ConfigError(f"run={run_dir!r}: no config.json there (not a run directory)")
-    with open(path) as f:
-        saved = json.load(f)
-    cfg = TrainConfig.from_dict(saved["train"])
-    cfg = dataclasses.replace(cfg, out=run_dir,
-                              buffer_capacity=int(saved["resolved"]["capacity"]))
+    cfg = load_run_config(run_dir, "run")
     tr = make_train(cfg)
     fp = ck.fingerprint(cfg.to_dict(), json.loads(json.dumps(dataclasses.asdict(tr.lcfg))),
                         tr.spec)

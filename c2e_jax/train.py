@@ -264,6 +264,19 @@ def _program_fields(cfg: TrainConfig) -> dict:
     return d
 
 
+def load_run_config(run_dir: str, key: str) -> TrainConfig:
+    """The TrainConfig saved in ``run_dir/config.json`` (``out`` pointing at ``run_dir``, the
+    resolved replay capacity); ``key`` names the CLI key in the error message."""
+    path = os.path.join(run_dir, "config.json")
+    if not os.path.exists(path):
+        raise ConfigError(f"{key}={run_dir!r}: no config.json there (not a run dir)")
+    with open(path) as f:
+        saved = json.load(f)
+    cfg = TrainConfig.from_dict(saved["train"])
+    return dataclasses.replace(cfg, out=run_dir,
+                               buffer_capacity=int(saved["resolved"]["capacity"]))
+
+
 def resolve(argv: list[str]) -> tuple[TrainConfig, bool]:
     """argv -> (config, resume?) with every check that needs no compilation."""
     import envs_jax
@@ -273,14 +286,7 @@ def resolve(argv: list[str]) -> tuple[TrainConfig, bool]:
         if a.startswith("resume="):
             resume_dir = a.split("=", 1)[1]
     if resume_dir:
-        path = os.path.join(resume_dir, "config.json")
-        if not os.path.exists(path):
-            raise ConfigError(f"resume={resume_dir!r}: no config.json there (not a run dir)")
-        with open(path) as f:
-            saved = json.load(f)
-        base = TrainConfig.from_dict(saved["train"])
-        base = dataclasses.replace(base, out=resume_dir, resume=resume_dir,
-                                   buffer_capacity=int(saved["resolved"]["capacity"]))
+        base = dataclasses.replace(load_run_config(resume_dir, "resume"), resume=resume_dir)
         cfg = parse_args(argv, base=base)
     else:
         cfg = parse_args(argv)
