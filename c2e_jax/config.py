@@ -186,11 +186,10 @@ class C2EConfig:
         "wo_en_cl" (both), "maxmin" (min over all K), "average" (mean over K),
         "maac" (K=1, no InfoNCE, no dropout, no bootstrap masks, MAAC target form).
         """
-        presets = VARIANTS
-        if name not in presets:
+        if name not in VARIANTS:
             raise ValueError(f"C2EConfig.variant: unknown name {name!r}; use one of "
-                             f"{tuple(presets)}")
-        return cls(**{**presets[name], **overrides})
+                             f"{tuple(VARIANTS)}")
+        return cls(**{**VARIANTS[name], **overrides})
 
 
 # Continuous fields of C2EConfig that seed HParams (same names).
