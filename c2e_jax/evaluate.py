@@ -12,6 +12,10 @@ from __future__ import annotations
 import json
 import sys
 
+# env-step counter passed to `act` in evaluation: past every exploration schedule, so an
+# epsilon-greedy learner explores at its final epsilon in the "stochastic" mode
+T_EVAL = 2**30
+
 FIELDS = {
     "run": (str, "", "run directory written by c2e_jax.train (required)"),
     "episodes": (int, 12, "evaluation episodes per mode"),
@@ -23,7 +27,7 @@ FIELDS = {
 
 
 def _parse(argv: list[str]) -> dict:
-    from c2e_jax.cli import ConfigError, _suggest, parse_value
+    from c2e_jax.train.cli import ConfigError, _suggest, parse_value
 
     out = {k: v[1] for k, v in FIELDS.items()}
     for a in argv:
@@ -47,9 +51,9 @@ def load_run(run_dir: str, step: int = -1):
 
     import jax
 
-    from c2e_jax import checkpoint as ck
+    from c2e_jax.train import checkpoint as ck
     from c2e_jax.train import load_run_config
-    from c2e_jax.trainer import make_train
+    from c2e_jax.train.trainer import make_train
 
     cfg = load_run_config(run_dir, "run")
     tr = make_train(cfg)
@@ -70,7 +74,7 @@ def play(env, learner, lstate, key, episodes: int, explore: bool, keep_states: b
     def step(c, k):
         obs, es = c
         ka, ke = jax.random.split(k)
-        a = learner.act(lstate, obs, ka, explore)
+        a = learner.act(lstate, obs, ka, explore, T_EVAL)
         obs, es2, rew, _d, _i = jax.vmap(env.step)(jax.random.split(ke, episodes), es, a)
         return (obs, es2), (rew, es if keep_states else None)
 
@@ -85,7 +89,7 @@ def evaluate(run_dir: str, episodes: int = 12, index: int = 0, step: int = -1, s
 
     tr, state, step = load_run(run_dir, step)
     if not 0 <= index < tr.num_runs:
-        from c2e_jax.cli import ConfigError
+        from c2e_jax.train.config import ConfigError
 
         raise ConfigError(f"index={index}: the run has {tr.num_runs} runs (0..{tr.num_runs - 1})")
     lstate = jax.tree.map(lambda x: x[index], state.runs.learner)
@@ -111,8 +115,8 @@ def evaluate(run_dir: str, episodes: int = 12, index: int = 0, step: int = -1, s
 
 
 def main(argv: list[str] | None = None) -> int:
-    from c2e_jax.checkpoint import CheckpointError
-    from c2e_jax.cli import ConfigError
+    from c2e_jax.train.checkpoint import CheckpointError
+    from c2e_jax.train.config import ConfigError
 
     argv = sys.argv[1:] if argv is None else list(argv)
     if any(a in ("-h", "--help", "help") for a in argv):

@@ -68,6 +68,9 @@ class Batch:
                   terminal: the learner bootstraps through them, as MAAC does).
     reward_mean:  [N]       float32, mean of each agent's rewards over the whole filled buffer.
     reward_std:   [N]       float32, population std (ddof 0) of the same.
+    team_reward_mean, team_reward_std: [] float32, the same statistics of the team reward
+                  r_tot = sum_i r_i over the filled buffer (baselines spec §1.4; used by the
+                  team-reward learners VDN / QMIX / MMD-MIX). Optional: None when not given.
     """
 
     obs: jax.Array
@@ -77,3 +80,5 @@ class Batch:
     dones: jax.Array
     reward_mean: jax.Array
     reward_std: jax.Array
+    team_reward_mean: jax.Array | None = None
+    team_reward_std: jax.Array | None = None

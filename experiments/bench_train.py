@@ -58,8 +58,8 @@ def _timed(fn) -> float:
 
 
 def bench_variant(task: str, variant: str, extra=(), reps: int = 2) -> dict:
-    from c2e_jax.cli import parse_args
-    from c2e_jax.trainer import make_train
+    from c2e_jax.train.cli import parse_args
+    from c2e_jax.train.trainer import make_train
     from experiments.bench_update import update_flops
 
     cfg = parse_args([f"env={task}", "episodes=50000", "buffer_capacity=200000",

@@ -18,33 +18,34 @@ import json
 import os
 import sys
 
-from c2e_jax import outputs, presets
-from c2e_jax.checkpoint import CheckpointError
-from c2e_jax.cli import ConfigError
+from c2e_jax import algos
+from c2e_jax.train import outputs
+from c2e_jax.train.checkpoint import CheckpointError
+from c2e_jax.train.config import ConfigError
 
 DEFAULT_ALGOS = ("c2e", "c2e_no_en", "c2e_no_cl", "c2e_no_en_cl")
 
 
 def parse(argv: list[str]) -> tuple[list[str], str, list[str]]:
-    algos = list(DEFAULT_ALGOS)
+    chosen = list(DEFAULT_ALGOS)
     out = ""
     rest = []
     for a in argv:
         if a.startswith("algos="):
-            algos = [x.strip() for x in a.split("=", 1)[1].strip("[]").split(",") if x.strip()]
-            for x in algos:
-                if x not in presets.ALGOS:
+            chosen = [x.strip() for x in a.split("=", 1)[1].strip("[]").split(",") if x.strip()]
+            for x in chosen:
+                if x not in algos.names():
                     raise ConfigError(f"algos: unknown algo {x!r}; accepted: "
-                                      + ", ".join(presets.ALGOS))
+                                      + ", ".join(algos.names()))
         elif a.startswith("out="):
             out = a.split("=", 1)[1]
         elif a.startswith(("algo=", "resume=")):
             raise ConfigError(f"{a.split('=')[0]}: not accepted by the sweep (use algos=[...])")
         else:
             rest.append(a)
-    if not algos:
+    if not chosen:
         raise ConfigError("algos: empty list")
-    return algos, out, rest
+    return chosen, out, rest
 
 
 def run(argv: list[str]) -> dict:

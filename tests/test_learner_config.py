@@ -4,8 +4,8 @@ import jax
 import jax.numpy as jnp
 import pytest
 
-from c2e_jax.config import C2EConfig
-from c2e_jax.learner import SWEEPABLE_FIELDS, HParams, default_hparams
+from c2e_jax.algos.c2e.config import C2EConfig
+from c2e_jax.algos.c2e.learner import SWEEPABLE_FIELDS, HParams, default_hparams
 
 
 def test_defaults_follow_table1_and_maac():

@@ -6,8 +6,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from c2e_jax import losses
-from c2e_jax.networks import hash_dropout, hash_uniform
+from c2e_jax.algos.c2e import losses
+from c2e_jax.nets.common import hash_dropout, hash_uniform
 
 
 def _np_log_softmax(x, axis=-1):
@@ -93,7 +93,7 @@ def test_bootstrap_masks_probability():
 
 
 def test_infonce_matches_numpy_reference():
-    from c2e_jax.networks import fused_similarity
+    from c2e_jax.nets.attention import fused_similarity
 
     rng = np.random.default_rng(0)
     k, n, bc, e, tau = 2, 3, 7, 5, 0.7

@@ -12,9 +12,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from c2e_jax.config import C2EConfig
-from c2e_jax.learner import act, default_hparams, init, update_step
-from c2e_jax.networks import critic_inputs, fused_ensemble
+from c2e_jax.algos.c2e.config import C2EConfig
+from c2e_jax.algos.c2e.learner import act, default_hparams, init, update_step
+from c2e_jax.nets.attention import critic_inputs, fused_ensemble
 from c2e_jax.types import Batch, EnvSpec
 
 PAYOFF = np.array([[0.0, 0.0, 1.0], [0.0, 2.0, 0.0], [1.0, 0.0, 5.0]], np.float32)

@@ -8,8 +8,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from c2e_jax.config import C2EConfig
-from c2e_jax.learner import (
+from c2e_jax.algos.c2e.config import C2EConfig
+from c2e_jax.algos.c2e.learner import (
     SHARED_CRITIC_PARAMS,
     LearnerState,
     act,
@@ -20,13 +20,8 @@ from c2e_jax.learner import (
     make_critic_member,
     update_step,
 )
-from c2e_jax.networks import (
-    critic_inputs,
-    dropout_seed,
-    ensemble_apply,
-    fused_ensemble,
-    hash_uniform,
-)
+from c2e_jax.nets.attention import critic_inputs, ensemble_apply, fused_ensemble
+from c2e_jax.nets.common import dropout_seed, hash_uniform
 from c2e_jax.types import Batch, EnvSpec
 
 TASKS = {
@@ -196,7 +191,7 @@ def test_infonce_reaches_encoders_and_W_but_not_q_heads(routing_setup):
     hp = st.hparams.replace(dropout=jnp.float32(0.2))
 
     def nce_only(cp):
-        from c2e_jax.networks import fused_encode
+        from c2e_jax.nets.attention import fused_encode
         z, _ = fused_encode(cp, x, spec, cfg.attention_heads, cfg.leaky_slope, seeds[0],
                             hp.dropout)
         return jnp.sum(contrastive_term(cp, x, z, seeds[1], hp, cfg, spec)[0])
@@ -217,7 +212,7 @@ def test_infonce_reaches_encoders_and_W_but_not_q_heads(routing_setup):
 
 
 def test_one_members_mask_does_not_affect_another_members_gradient(routing_setup):
-    from c2e_jax import losses
+    from c2e_jax.algos.c2e import losses
 
     spec, cfg, st, b, x, act_oh, y, seeds = routing_setup
     m1 = losses.bootstrap_masks(jax.random.key(5), 3, 16, 0.5)

@@ -9,9 +9,10 @@ import dataclasses
 
 import pytest
 
-from c2e_jax import cli, presets, trainer
-from c2e_jax import train as train_mod
-from c2e_jax.config import C2EConfig
+from c2e_jax import algos
+from c2e_jax.algos.c2e.config import C2EConfig
+from c2e_jax.train import cli, trainer
+from c2e_jax.train import driver as train_mod
 
 
 @pytest.fixture(autouse=True)
@@ -77,10 +78,11 @@ def test_help_lists_every_field(capsys):
     for f in dataclasses.fields(C2EConfig):
         line = next(ln for ln in out.splitlines() if ln.strip().startswith(f"algo.{f.name} "))
         assert repr(getattr(default, f.name)) in line
-    for algo in presets.ALGOS:
+    for algo in algos.names():
         assert algo in out
-    for sw in cli.sweepable_fields():
-        assert sw in out
+    for learner in algos.learners():
+        for sw in learner.sweepable_fields:
+            assert sw in out
 
 
 def test_presets_and_overrides():

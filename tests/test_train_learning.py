@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 
 import envs_jax
-from c2e_jax.cli import parse_args
 from c2e_jax.train import train
+from c2e_jax.train.cli import parse_args
 
 MARGIN = 0.3
 

@@ -13,11 +13,11 @@ import jax
 import numpy as np
 import pytest
 
-from c2e_jax import checkpoint as ck
 from c2e_jax import evaluate
-from c2e_jax.cli import parse_args
+from c2e_jax.train import checkpoint as ck
 from c2e_jax.train import train
-from c2e_jax.trainer import make_train
+from c2e_jax.train.cli import parse_args
+from c2e_jax.train.trainer import make_train
 
 TINY = ["env=co_comm", "episode_length=10", "n_envs=4", "episodes=24", "chunk_episodes=8",
         "progress=false", "algo.actor_hidden=[16,16]", "algo.encoder_hidden=16",

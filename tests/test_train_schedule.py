@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 import train_fakes
 
-from c2e_jax import replay
-from c2e_jax.cli import parse_args
-from c2e_jax.trainer import make_train, schedule
+from c2e_jax.train import replay
+from c2e_jax.train.cli import parse_args
+from c2e_jax.train.trainer import make_train, schedule
 
 
 def test_reference_schedule_matches_spec():
@@ -30,7 +30,7 @@ def test_compiled_schedule_one_step_iterations():
     # the update counter after every t = 12, 24, ...
     cfg = parse_args(["env=co_comm", "episode_length=1", "episodes=1320", "seeds=2",
                       "chunk_episodes=1320", "progress=false"])
-    tr = make_train(cfg, learner=train_fakes)
+    tr = make_train(cfg, learner=train_fakes.LEARNER)
     state = tr.init()
     state, logs = tr.run_chunk(state, cfg.num_iterations)
     t = np.asarray(logs["t"])
@@ -52,7 +52,7 @@ def test_compiled_schedule_one_step_iterations():
 def test_schedule_over_episodes_and_per_step_reward():
     cfg = parse_args(["env=co_comm", "episodes=120", "algo.batch_size=256", "n_envs=6",
                       "progress=false"])
-    tr = make_train(cfg, learner=train_fakes)
+    tr = make_train(cfg, learner=train_fakes.LEARNER)
     state, logs = tr.run_chunk(tr.init(), cfg.num_iterations)
     ref = schedule(cfg.num_iterations * 25 * 6, 6, 256, 100, 4)
     t = np.asarray(logs["t"])
@@ -77,7 +77,8 @@ def test_replay_fifo_and_reward_stats():
         buf = replay.add(buf, o, a, r, o + 1)
         allr.append(r)
         if i == 1:  # 8 filled: stats over the filled part only
-            mean, std = replay.reward_stats(buf)
+            st = replay.reward_stats(buf)
+            mean, std = st.mean, st.std
             both = np.concatenate(allr)
             np.testing.assert_allclose(mean, both.mean(0), rtol=1e-5)
             np.testing.assert_allclose(std, both.std(0), rtol=1e-5)
@@ -86,7 +87,8 @@ def test_replay_fifo_and_reward_stats():
     # positions 6..9 hold transitions 6..9, positions 0..5 transitions 10..15
     np.testing.assert_allclose(np.asarray(buf.rewards), np.concatenate([last10[4:],
                                                                          last10[:4]]))
-    mean, std = replay.reward_stats(buf)
+    st = replay.reward_stats(buf)
+    mean, std = st.mean, st.std
     np.testing.assert_allclose(mean, last10.mean(0), rtol=1e-5)
     np.testing.assert_allclose(std, last10.std(0), rtol=1e-5)
     import jax
@@ -109,8 +111,8 @@ def test_ctrl_c_writes_checkpoint_and_same_command_resumes(tmp_path, monkeypatch
     import os
     import signal
 
-    from c2e_jax import checkpoint as ck
-    from c2e_jax import train as train_mod
+    from c2e_jax.train import checkpoint as ck
+    from c2e_jax.train import driver as train_mod
 
     argv = ["env=co_comm", "episodes=48", "chunk_episodes=12", "algo.batch_size=256",
             f"out={tmp_path}", "progress=false"]
@@ -124,14 +126,14 @@ def test_ctrl_c_writes_checkpoint_and_same_command_resumes(tmp_path, monkeypatch
     monkeypatch.setattr(train_mod.Progress, "update", fake_update)
     cfg, resume = train_mod.resolve(argv)
     assert not resume
-    s = train_mod.train(cfg, learner=train_fakes, quiet=True)
+    s = train_mod.train(cfg, learner=train_fakes.LEARNER, quiet=True)
     assert s["interrupted"] and s["episodes_done"] == 12 and ck.steps(str(tmp_path)) == [1]
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
     # the same command again continues the run; a different one is refused
     cfg2, resume2 = train_mod.resolve(argv)
     assert resume2 and cfg2 == dataclasses.replace(cfg, resume=str(tmp_path),
                                                    buffer_capacity=cfg.capacity)
-    s2 = train_mod.train(cfg2, resume=True, learner=train_fakes, quiet=True)
+    s2 = train_mod.train(cfg2, resume=True, learner=train_fakes.LEARNER, quiet=True)
     assert not s2["interrupted"] and s2["episodes_done"] == 48
     assert ck.steps(str(tmp_path)) == [1, 4]
     with pytest.raises(train_mod.ConfigError, match="another config"):

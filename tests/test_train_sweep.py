@@ -8,8 +8,8 @@ import os
 import numpy as np
 import pytest
 
-from c2e_jax import outputs
-from c2e_jax.cli import ConfigError
+from c2e_jax.train import outputs
+from c2e_jax.train.cli import ConfigError
 from experiments import sweep
 
 

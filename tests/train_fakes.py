@@ -1,4 +1,5 @@
-"""A tiny learner with the `c2e_jax.learner` contract, for trainer plumbing tests.
+"""A tiny learner behind the `c2e_jax.algos.base.Learner` protocol, for trainer plumbing
+tests (`LEARNER`).
 
 Its "update" moves a per-agent logit table toward the batch's mean reward: cheap, pure,
 deterministic given the key, and every metric depends on the sampled batch, so schedule,
@@ -10,6 +11,9 @@ from __future__ import annotations
 import flax.struct
 import jax
 import jax.numpy as jnp
+
+from c2e_jax.algos.base import Learner
+from c2e_jax.algos.c2e.config import C2EConfig
 
 SWEEPABLE_FIELDS = ("actor_lr",)
 
@@ -36,7 +40,7 @@ def init(key, cfg, spec, hparams=None):
     return FakeState(logits=logits, hp=hp, steps=jnp.zeros((), jnp.int32))
 
 
-def act(state, obs, key, explore):
+def act(state, obs, key, explore, t=None):
     lead = obs.shape[:-1]  # [..., N]
     logits = jnp.broadcast_to(state.logits, lead + state.logits.shape[-1:])
     if explore:
@@ -56,3 +60,11 @@ def update_step(state, batch, key):
          "entropy": -jnp.mean(jax.nn.log_softmax(logits)),
          "critic_grad_norm": jnp.linalg.norm(g), "policy_grad_norm": jnp.linalg.norm(g)}
     return state.replace(logits=logits, steps=state.steps + 1), m
+
+
+METRIC_NAMES = ("critic_loss", "policy_loss", "infonce_loss", "infonce_acc", "q_mean",
+                "q_ensemble_std", "entropy", "critic_grad_norm", "policy_grad_norm")
+
+LEARNER = Learner(name="fake", config_cls=C2EConfig, init=init, update_step=update_step,
+                  act=act, default_hparams=default_hparams, sweepable_fields=SWEEPABLE_FIELDS,
+                  metric_names=METRIC_NAMES)

@@ -1,11 +1,11 @@
 """`python -m c2e_jax.train env=co_comm seeds=5 episodes=3000 out=runs/x`: the training driver.
 
-The compiled program (`c2e_jax.trainer`) runs chunks of `chunk_episodes` episodes; between
+The compiled program (`c2e_jax.train.trainer`) runs chunks of `chunk_episodes` episodes; between
 chunks this driver appends `metrics.csv` rows, updates the progress bar and writes orbax
 checkpoints. Nothing inside a chunk returns to Python. At the end (or on Ctrl-C) it writes
 `summary.json` and `curves.png`. See docs/training.md.
 
-Programmatic use: ``train(cfg)`` with a `TrainConfig` from `c2e_jax.cli.parse_args`.
+Programmatic use: ``train(cfg)`` with a `TrainConfig` from `c2e_jax.train.cli.parse_args`.
 Exit codes of `main`: 0 done, 2 bad arguments / checkpoint, 130 interrupted (checkpoint
 written; continue with ``resume=DIR``).
 """
@@ -20,9 +20,10 @@ import signal
 import sys
 import time
 
-from c2e_jax import outputs, replay
-from c2e_jax.checkpoint import CheckpointError
-from c2e_jax.cli import ConfigError, TrainConfig, help_text, parse_args
+from c2e_jax.train import outputs, replay
+from c2e_jax.train.checkpoint import CheckpointError
+from c2e_jax.train.cli import RESUME_OVERRIDABLE, help_text, parse_args
+from c2e_jax.train.config import ConfigError, TrainConfig
 
 
 # ------------------------------------------------------------------------ memory check
@@ -129,8 +130,8 @@ def train(cfg: TrainConfig, resume: bool = False, env=None, learner=None,
     """
     import jax
 
-    from c2e_jax import checkpoint as ck
-    from c2e_jax.trainer import METRIC_NAMES, make_train, run_seeds
+    from c2e_jax.train import checkpoint as ck
+    from c2e_jax.train.trainer import make_train, run_seeds
 
     log = (lambda *a: None) if quiet else (lambda *a: print(*a, file=sys.stderr, flush=True))
     out = cfg.out_dir
@@ -149,7 +150,8 @@ def train(cfg: TrainConfig, resume: bool = False, env=None, learner=None,
     seeds = run_seeds(cfg)
     points = cfg.sweep_points
     agent_names = list(tr.env.agent_names)
-    cols = outputs.columns(agent_names, METRIC_NAMES, list(points[0]))
+    metric_names = tuple(tr.learner.metric_names)
+    cols = outputs.columns(agent_names, metric_names, list(points[0]))
     csv_path = os.path.join(out, "metrics.csv")
 
     if resume:
@@ -207,7 +209,7 @@ def train(cfg: TrainConfig, resume: bool = False, env=None, learner=None,
             wall = wall0 + time.time() - t_start
             new = outputs.chunk_rows(logs, first_iteration=it, n_envs=cfg.n_envs, seeds=seeds,
                                      points=points, agent_names=agent_names,
-                                     metric_names=METRIC_NAMES, wall_s=wall)
+                                     metric_names=metric_names, wall_s=wall)
             rows += new
             outputs.append_csv(csv_path, new, cols)
             it += n
@@ -301,8 +303,6 @@ def resolve(argv: list[str]) -> tuple[TrainConfig, bool]:
             # the same command again (e.g. `make train` twice): continue / finish that run
             print(f"[train] {cfg.out_dir} holds a run with this config: resuming it",
                   file=sys.stderr)
-            from c2e_jax.cli import RESUME_OVERRIDABLE
-
             keep = [a for a in argv if a.split("=", 1)[0] in RESUME_OVERRIDABLE]
             return resolve([f"resume={cfg.out_dir}", *keep])
     try:

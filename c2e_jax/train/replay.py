@@ -69,33 +69,55 @@ def add(buf: ReplayBuffer, obs, actions, rewards, next_obs) -> ReplayBuffer:
     )
 
 
-def reward_stats(buf: ReplayBuffer) -> tuple[jax.Array, jax.Array]:
-    """Per-agent mean and population std (ddof 0) of all filled rewards: two [N] arrays.
+@flax.struct.dataclass
+class RewardStats:
+    """Whole-buffer reward statistics: per agent ``mean``/``std`` [N] and of the team reward
+    r_tot = sum_i r_i, ``team_mean``/``team_std`` [] (population std, no epsilon)."""
+
+    mean: jax.Array
+    std: jax.Array
+    team_mean: jax.Array
+    team_std: jax.Array
+
+
+def reward_stats(buf: ReplayBuffer) -> RewardStats:
+    """Mean and population std (ddof 0) of every filled reward, per agent and of the team sum.
 
     Two-pass over the whole static buffer with a fill mask (spec §5.3: MAAC standardises
-    with the statistics of every filled entry). No epsilon is added here.
+    with the statistics of every filled entry; baselines §1.4: the team-reward methods use
+    the statistics of r_tot itself). No epsilon is added here.
     """
-    mask = (jnp.arange(buf.capacity) < buf.size)[:, None]
+    fill = jnp.arange(buf.capacity) < buf.size                           # [C]
     n = jnp.maximum(buf.size, 1).astype(jnp.float32)
-    mean = jnp.sum(jnp.where(mask, buf.rewards, 0.0), axis=0) / n
-    var = jnp.sum(jnp.where(mask, (buf.rewards - mean) ** 2, 0.0), axis=0) / n
-    return mean, jnp.sqrt(var)
+
+    def stats(x):  # x [C, ...] -> mean, std over the filled rows
+        m = fill.reshape((-1,) + (1,) * (x.ndim - 1))
+        mean = jnp.sum(jnp.where(m, x, 0.0), axis=0) / n
+        var = jnp.sum(jnp.where(m, (x - mean) ** 2, 0.0), axis=0) / n
+        return mean, jnp.sqrt(var)
+
+    mean, std = stats(buf.rewards)
+    team_mean, team_std = stats(jnp.sum(buf.rewards, axis=-1))
+    return RewardStats(mean=mean, std=std, team_mean=team_mean, team_std=team_std)
 
 
-def sample(buf: ReplayBuffer, key: jax.Array, batch_size: int, stats=None) -> Batch:
+def sample(buf: ReplayBuffer, key: jax.Array, batch_size: int,
+           stats: RewardStats | None = None) -> Batch:
     """Uniform sample with replacement over the filled entries (MAAC `utils/buffer.py`).
 
     Returns a `Batch` with obs [B, N, D], raw rewards and the buffer's reward statistics
     (`stats` = precomputed `reward_stats(buf)`, reused over one update cycle).
     """
     idx = jax.random.randint(key, (batch_size,), 0, jnp.maximum(buf.size, 1))
-    mean, std = reward_stats(buf) if stats is None else stats
+    st = reward_stats(buf) if stats is None else stats
     return Batch(
         obs=buf.obs[idx],
         actions=buf.actions[idx],
         rewards=buf.rewards[idx],
         next_obs=buf.next_obs[idx],
         dones=jnp.zeros(buf.actions[idx].shape, jnp.float32),
-        reward_mean=mean,
-        reward_std=std,
+        reward_mean=st.mean,
+        reward_std=st.std,
+        team_reward_mean=st.team_mean,
+        team_reward_std=st.team_std,
     )

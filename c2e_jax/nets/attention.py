@@ -1,22 +1,13 @@
-"""Networks of C2E-MARL (flax.linen), with every per-agent parameter stacked on an agent axis.
+"""MAAC's attention critic, as one ensemble member (`CriticMember`) and as a fused K-member
+evaluation (`fused_*`), with every per-agent parameter stacked on an agent axis.
 
-Layout conventions (agent-major inside the learner, so one batched einsum serves all agents):
-
-- N agents, B samples, D = max obs dim, A = max action dim, H = encoder width,
-  E = 2H embedding width (the Q head input), K ensemble members.
-- observations ``[N, B, D]`` (zero-padded), one-hot actions ``[N, B, A]`` (zero-padded).
-- a stacked kernel is ``[N, F_in, F_out]``; padded rows/columns are initialised to zero and
-  receive zero gradients, so they stay zero (the weight decay of zero is zero).
-- the ensemble is the vmap of one `CriticMember` over stacked parameters ``[K, ...]``
-  (`ensemble_apply`), never a Python loop over members.
-
-Initialisation follows PyTorch's default Linear init (MAAC): weights and biases
-``U(-1/sqrt(fan_in), 1/sqrt(fan_in))`` with the agent's true fan-in.
+Shapes: K members, N agents, B samples, D = max obs dim, A = max action dim, H = encoder
+width, E = 2H embedding width (the Q head input). The ensemble is the vmap of one
+`CriticMember` over stacked parameters ``[K, ...]`` (`ensemble_apply`), never a Python loop
+over members; the learner uses the equivalent fused functions below.
 """
 
 from __future__ import annotations
-
-from collections.abc import Sequence
 
 import chex
 import flax.linen as nn
@@ -24,145 +15,22 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from c2e_jax.nets.common import (
+    NEG_INF,
+    action_mask,
+    batch_norm,
+    hash_dropout,
+    init_uniform,
+    leaky_relu,
+    obs_mask,
+    stacked_init,
+)
 from c2e_jax.types import EnvSpec
-
-NEG_INF = -1e9  # finite "minus infinity" for masked logits (keeps 0 * logp finite)
-
-
-# ----------------------------------------------------------------------------- masks
-
-
-def obs_mask(spec: EnvSpec) -> np.ndarray:
-    """[N, D] float32, 1 where the padded observation feature exists."""
-    d = np.arange(spec.max_obs_dim)
-    return (d[None, :] < np.asarray(spec.obs_dims)[:, None]).astype(np.float32)
-
-
-def action_mask(spec: EnvSpec) -> np.ndarray:
-    """[N, A] float32, 1 where the padded action exists."""
-    a = np.arange(spec.max_action_dim)
-    return (a[None, :] < np.asarray(spec.action_dims)[:, None]).astype(np.float32)
-
-
-def _as_tuple2(m: np.ndarray) -> tuple[tuple[float, ...], ...]:
-    return tuple(tuple(float(x) for x in row) for row in np.asarray(m))
-
-
-# ----------------------------------------------------------------------------- primitives
-
-
-def leaky_relu(x: jax.Array, slope: float) -> jax.Array:
-    return jnp.where(x >= 0, x, slope * x)
-
-
-def batch_norm(x: jax.Array, mask: jax.Array | np.ndarray, eps: float):
-    """Affine-free BatchNorm in training mode over the batch axis.
-
-    Args:
-      x: [N, B, F]; mask: [N, F] (1 = real feature).
-    Returns:
-      (normalised x [N, B, F] (padded features exactly 0), batch mean [N, F],
-       biased batch variance [N, F]).
-    """
-    mean = jnp.mean(x, axis=1)
-    var = jnp.mean(jnp.square(x - mean[:, None]), axis=1)
-    y = (x - mean[:, None]) * jax.lax.rsqrt(var[:, None] + eps)
-    return y * mask[:, None, :], mean, var
-
-
-def normalise_with_stats(x: jax.Array, mean: jax.Array, var: jax.Array, mask, eps: float):
-    """Eval-mode normalisation with running statistics. x [..., N, F]; mean, var, mask [N, F]."""
-    return (x - mean) * jax.lax.rsqrt(var + eps) * mask
-
-
-def _init_uniform(key: jax.Array, shape) -> jax.Array:
-    """U(-1, 1) float32 for parameter initialisation.
-
-    Drawn with the counter hash `hash_uniform` seeded from ``key`` instead of threefry: XLA
-    compiles a threefry stream per parameter leaf, which made `init` compile for tens of
-    seconds; the hash compiles to one small elementwise loop.
-    """
-    return 2.0 * hash_uniform(dropout_seed(key), tuple(shape)) - 1.0
-
-
-def _stacked_init(in_mask: np.ndarray, out_mask: np.ndarray, fan_in: np.ndarray, bias: bool):
-    """Initializer U(+-1/sqrt(fan_in_i)) per agent, zero on padded rows/columns."""
-
-    def init(key, shape, dtype=jnp.float32):
-        bound = (1.0 / np.sqrt(np.maximum(fan_in, 1))).astype(np.float32)
-        if bias:  # shape [N, F_out]
-            w = _init_uniform(key, shape) * bound[:, None]
-            return w * out_mask
-        w = _init_uniform(key, shape) * bound[:, None, None]
-        return w * in_mask[:, :, None] * out_mask[:, None, :]
-
-    return init
-
-
-class StackedDense(nn.Module):
-    """N independent dense layers applied as one batched einsum.
-
-    x [N, B, F_in] -> [N, B, F_out]. ``in_mask`` [N, F_in] / ``out_mask`` [N, F_out] (tuples of
-    0/1) mark real rows/columns; None = all real.
-    """
-
-    features: int
-    num_agents: int
-    in_mask: tuple | None = None
-    out_mask: tuple | None = None
-    use_bias: bool = True
-
-    @nn.compact
-    def __call__(self, x: jax.Array) -> jax.Array:
-        n, f_in, f_out = self.num_agents, x.shape[-1], self.features
-        im = np.ones((n, f_in), np.float32) if self.in_mask is None else np.asarray(
-            self.in_mask, np.float32)
-        om = np.ones((n, f_out), np.float32) if self.out_mask is None else np.asarray(
-            self.out_mask, np.float32)
-        fan = im.sum(-1)
-        kernel = self.param("kernel", _stacked_init(im, om, fan, False), (n, f_in, f_out))
-        y = jnp.einsum("nbf,nfh->nbh", x, kernel)
-        if self.use_bias:
-            y = y + self.param("bias", _stacked_init(im, om, fan, True), (n, f_out))[:, None]
-        return y
-
-
-# ----------------------------------------------------------------------------- actor
-
-
-class Actor(nn.Module):
-    """All N agents' policies: MLP (leaky ReLU) on normalised obs -> masked logits.
-
-    Input ``x`` [N, B, D] already normalised (batch statistics in updates, running statistics in
-    rollouts, see `batch_norm` / `normalise_with_stats`). Output: (masked logits [N, B, A] with
-    padded actions at NEG_INF, raw logits [N, B, A] for the logit regulariser).
-    """
-
-    spec: EnvSpec
-    hidden: Sequence[int] = (128, 128)
-    slope: float = 0.01
-
-    @nn.compact
-    def __call__(self, x: jax.Array):
-        n = self.spec.num_agents
-        chex.assert_shape(x, (n, None, self.spec.max_obs_dim))
-        amask = action_mask(self.spec)
-        h = x
-        for li, width in enumerate(self.hidden):
-            im = _as_tuple2(obs_mask(self.spec)) if li == 0 else None
-            h = leaky_relu(StackedDense(width, n, in_mask=im, name=f"dense_{li}")(h), self.slope)
-        raw = StackedDense(self.spec.max_action_dim, n, out_mask=_as_tuple2(amask),
-                           name="logits")(h)
-        masked = jnp.where(amask[:, None, :] > 0, raw, NEG_INF)
-        return masked, raw
-
-
-# ----------------------------------------------------------------------------- critic
 
 
 def _torch_uniform(fan_in: int):
     b = 1.0 / np.sqrt(fan_in)
-    return lambda key, shape, dtype=jnp.float32: _init_uniform(key, shape) * np.float32(b)
+    return lambda key, shape, dtype=jnp.float32: init_uniform(key, shape) * np.float32(b)
 
 
 class CriticMember(nn.Module):
@@ -190,13 +58,13 @@ class CriticMember(nn.Module):
         sa_mask = np.concatenate([om, am], axis=1)
         ones_h = np.ones((n, h), np.float32)
         self.enc_sa_kernel = self.param(
-            "enc_sa_kernel", _stacked_init(sa_mask, ones_h, sa_mask.sum(-1), False), (n, d + a, h))
+            "enc_sa_kernel", stacked_init(sa_mask, ones_h, sa_mask.sum(-1), False), (n, d + a, h))
         self.enc_sa_bias = self.param(
-            "enc_sa_bias", _stacked_init(sa_mask, ones_h, sa_mask.sum(-1), True), (n, h))
+            "enc_sa_bias", stacked_init(sa_mask, ones_h, sa_mask.sum(-1), True), (n, h))
         self.enc_s_kernel = self.param(
-            "enc_s_kernel", _stacked_init(om, ones_h, om.sum(-1), False), (n, d, h))
+            "enc_s_kernel", stacked_init(om, ones_h, om.sum(-1), False), (n, d, h))
         self.enc_s_bias = self.param(
-            "enc_s_bias", _stacked_init(om, ones_h, om.sum(-1), True), (n, h))
+            "enc_s_bias", stacked_init(om, ones_h, om.sum(-1), True), (n, h))
         self.key = self.param("key", _torch_uniform(h), (h, h))
         self.query = self.param("query", _torch_uniform(h), (h, h))
         self.value = self.param("value", _torch_uniform(h), (h, h))
@@ -204,13 +72,13 @@ class CriticMember(nn.Module):
         hc, ones_hc = self.critic_hidden, np.ones((n, self.critic_hidden), np.float32)
         ones_e = np.ones((n, 2 * h), np.float32)
         self.head1_kernel = self.param(
-            "head1_kernel", _stacked_init(ones_e, ones_hc, ones_e.sum(-1), False), (n, 2 * h, hc))
+            "head1_kernel", stacked_init(ones_e, ones_hc, ones_e.sum(-1), False), (n, 2 * h, hc))
         self.head1_bias = self.param(
-            "head1_bias", _stacked_init(ones_e, ones_hc, ones_e.sum(-1), True), (n, hc))
+            "head1_bias", stacked_init(ones_e, ones_hc, ones_e.sum(-1), True), (n, hc))
         self.head2_kernel = self.param(
-            "head2_kernel", _stacked_init(ones_hc, am, ones_hc.sum(-1), False), (n, hc, a))
+            "head2_kernel", stacked_init(ones_hc, am, ones_hc.sum(-1), False), (n, hc, a))
         self.head2_bias = self.param(
-            "head2_bias", _stacked_init(ones_hc, am, ones_hc.sum(-1), True), (n, a))
+            "head2_bias", stacked_init(ones_hc, am, ones_hc.sum(-1), True), (n, a))
         if self.contrastive:
             self.nce_W = self.param(
                 "nce_W", lambda k, s: jnp.broadcast_to(jnp.eye(2 * h), s), (n, 2 * h, 2 * h))
@@ -304,44 +172,6 @@ def ensemble_apply(member: CriticMember, params, x_sa: jax.Array, drop_scales=No
 # values of all heads come from one matmul each, and dropout masks come from a cheap counter hash
 # instead of the threefry stream (which dominated the step time on CPU).
 
-
-def _fmix32(x: jax.Array) -> jax.Array:
-    """murmur3's 32-bit finaliser (a bijective avalanche mix), uint32 -> uint32."""
-    x = x ^ (x >> 16)
-    x = x * jnp.uint32(0x85EBCA6B)
-    x = x ^ (x >> 13)
-    x = x * jnp.uint32(0xC2B2AE35)
-    return x ^ (x >> 16)
-
-
-def hash_uniform(seed: jax.Array, shape: tuple[int, ...], offset: int = 0) -> jax.Array:
-    """Uniform [0, 1) float32 of ``shape`` from a counter hash keyed by ``seed`` (uint32 [2]).
-
-    u = fmix32(fmix32(i * golden + s0) ^ s1) >> 8, scaled by 2^-24 (24-bit resolution).
-    Used only for dropout masks; ``seed`` is drawn from a JAX key, so results are reproducible
-    and vmappable over keys. ``offset`` separates streams that share a seed.
-    """
-    size = int(np.prod(shape))
-    if size + offset >= 2**32:
-        raise ValueError(f"hash_uniform: {size} + {offset} draws exceed the 2^32 counter")
-    i = jax.lax.iota(jnp.uint32, size).reshape(shape) + jnp.uint32(offset)
-    x = _fmix32(i * jnp.uint32(0x9E3779B9) + seed[0])
-    x = _fmix32(x ^ seed[1])
-    return (x >> 8).astype(jnp.float32) * np.float32(2.0**-24)
-
-
-def dropout_seed(key: jax.Array) -> jax.Array:
-    """uint32 [2] seed for `hash_uniform` from a JAX PRNG key."""
-    return jax.random.bits(key, (2,), jnp.uint32)
-
-
-def hash_dropout(x: jax.Array, seed: jax.Array, rate, offset: int = 0) -> jax.Array:
-    """Inverted dropout of x with a traced rate in [0, 1), masks from `hash_uniform`."""
-    keep = 1.0 - rate
-    u = hash_uniform(seed, x.shape, offset)
-    return jnp.where(u < keep, x / keep, jnp.zeros_like(x))
-
-
 def fused_encode(params: dict, x_sa: jax.Array, spec: EnvSpec, heads: int, slope: float,
                  drop_seed: jax.Array | None = None, rate=0.0):
     """All members' encoders f_psi at once.
@@ -405,3 +235,4 @@ def fused_similarity(params: dict, anchor: jax.Array, positive: jax.Array, tempe
     # 1/tau folded into W ([K, N, E, E]) rather than applied to the [K, N, Bc, Bc] logits
     aw = jnp.einsum("knbe,knef->knbf", anchor, params["nce_W"] / temperature)
     return jnp.einsum("knbf,kncf->knbc", aw, positive), jnp.sum(aw * positive, axis=-1)
+

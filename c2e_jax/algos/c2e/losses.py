@@ -9,6 +9,12 @@ import chex
 import jax
 import jax.numpy as jnp
 
+from c2e_jax.algos.base import (  # noqa: F401  (shared; re-exported for callers)
+    clip_by_leading_axis_norm,
+    leading_axis_norms,
+    soft_update,
+)
+
 # ----------------------------------------------------------------------------- rewards
 
 
@@ -142,28 +148,3 @@ def policy_loss(logits: jax.Array, raw_logits: jax.Array, actions_onehot: jax.Ar
     per_agent = jnp.mean(logp_a * weight, axis=-1) + logit_reg * reg
     entropy = -jnp.sum(pi * logp, axis=-1).mean(axis=-1)
     return jnp.sum(per_agent), {"loss": per_agent, "entropy": entropy}
-
-
-# ----------------------------------------------------------------------------- updates
-
-
-def soft_update(target, online, tau):
-    """Polyak averaging theta_bar <- tau theta_bar + (1 - tau) theta (paper's tau = 0.995)."""
-    return jax.tree_util.tree_map(lambda t, o: tau * t + (1.0 - tau) * o, target, online)
-
-
-def leading_axis_norms(grads) -> jax.Array:
-    """Global L2 norm per index of the leading axis of every leaf: [L] (L = K or N)."""
-    leaves = jax.tree_util.tree_leaves(grads)
-    sq = sum(jnp.sum(jnp.square(g).reshape(g.shape[0], -1), axis=-1) for g in leaves)
-    return jnp.sqrt(sq)
-
-
-def clip_by_leading_axis_norm(grads, max_norm):
-    """Clip each slice along the leading axis (one member, or one agent) to ``max_norm``
-    with PyTorch's rule coef = max_norm / (norm + 1e-6) if < 1. Returns (grads, norms [L])."""
-    norms = leading_axis_norms(grads)
-    coef = jnp.minimum(1.0, max_norm / (norms + 1e-6))
-    clipped = jax.tree_util.tree_map(
-        lambda g: g * coef.reshape((-1,) + (1,) * (g.ndim - 1)), grads)
-    return clipped, norms

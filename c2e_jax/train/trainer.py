@@ -29,14 +29,10 @@ import flax.struct
 import jax
 import jax.numpy as jnp
 
-from c2e_jax import replay
-from c2e_jax.cli import TrainConfig
+from c2e_jax.algos.base import Learner
+from c2e_jax.train import replay
+from c2e_jax.train.config import TrainConfig
 from c2e_jax.types import EnvSpec
-
-METRIC_NAMES = (
-    "critic_loss", "policy_loss", "infonce_loss", "infonce_acc", "q_mean", "q_ensemble_std",
-    "entropy", "critic_grad_norm", "policy_grad_norm",
-)
 
 
 @flax.struct.dataclass
@@ -60,7 +56,7 @@ class TrainState:
 class Trainer:
     cfg: TrainConfig
     env: Any
-    learner: Any           # module-like: init, update_step, act, default_hparams
+    learner: Learner       # the algorithm (c2e_jax.algos.base.Learner protocol)
     lcfg: Any              # learner config
     spec: EnvSpec
     init: Any              # (seed_values=None) -> TrainState
@@ -95,7 +91,8 @@ def stacked_hparams(cfg: TrainConfig, learner, lcfg):
 
 
 def make_train(cfg: TrainConfig, env=None, learner=None) -> Trainer:
-    """Build the pure training program for `cfg` (env and learner injectable for tests).
+    """Build the pure training program for `cfg` (env and learner injectable for tests;
+    by default the learner is the registry entry of ``cfg.algo``).
 
     The compiled functions depend only on the program's structure (env, learner config,
     E, capacity, schedule, number of runs, whether hyperparameters are swept), so configs
@@ -104,9 +101,7 @@ def make_train(cfg: TrainConfig, env=None, learner=None) -> Trainer:
     if env is None:
         env = make_env(cfg)
     if learner is None:
-        from c2e_jax import learner as learner_mod
-
-        learner = learner_mod
+        learner = cfg.learner
     lcfg = cfg.learner_config()
     spec = EnvSpec.from_env(env)
     R = cfg.num_runs
@@ -154,9 +149,9 @@ def _program(env, learner, lcfg, spec: EnvSpec, E: int, C: int, spu: int, nup: i
         chex.assert_shape(obs, (E, N, D))
         return run.replace(key=key), obs, es
 
-    def env_step(run: RunState, obs, es):
+    def env_step(run: RunState, obs, es, t):
         key, ka, ks = jax.random.split(run.key, 3)
-        actions = learner.act(run.learner, obs, ka, True)                # [E, N]
+        actions = learner.act(run.learner, obs, ka, True, t)             # [E, N]
         chex.assert_shape(actions, (E, N))
         nobs, es, rew, _done, _info = jax.vmap(env.step)(jax.random.split(ks, E), es, actions)
         chex.assert_shape([nobs], (E, N, D))
@@ -174,13 +169,14 @@ def _program(env, learner, lcfg, spec: EnvSpec, E: int, C: int, spu: int, nup: i
             batch = replay.sample(buf, kb, B, stats)
             ls, m = learner.update_step(ls, batch, ku)
             vals = [jnp.asarray(m[n], jnp.float32) if n in m else jnp.float32(jnp.nan)
-                    for n in METRIC_NAMES]
+                    for n in metric_names]
             return (ls, key), jnp.stack(vals)
 
         (ls, key), ms = jax.lax.scan(one, (ls, key), None, length=nup)
         return ls, key, ms.sum(0)
 
-    n_metrics = len(METRIC_NAMES)
+    metric_names = tuple(learner.metric_names)
+    n_metrics = len(metric_names)
 
     # ------------------------------------------------------------------ the chunk
     def iteration(carry, _):
@@ -189,7 +185,8 @@ def _program(env, learner, lcfg, spec: EnvSpec, E: int, C: int, spu: int, nup: i
 
         def step(c, _):
             runs, obs, es, t, upd, msum, mcnt = c
-            runs, obs, es, rew = jax.vmap(env_step)(runs, obs, es)      # rew [R, E, N]
+            runs, obs, es, rew = jax.vmap(env_step, in_axes=(0, 0, 0, None))(
+                runs, obs, es, t)                                        # rew [R, E, N]
             t = t + E
             do = (jnp.minimum(t, C) >= B) & (t % spu < E)
 
@@ -211,17 +208,28 @@ def _program(env, learner, lcfg, spec: EnvSpec, E: int, C: int, spu: int, nup: i
         (runs, _, _, t, upd, msum, mcnt), rews = jax.lax.scan(step, c0, None, length=T)
         per_agent = rews.mean(axis=(0, 2))                                # [R, N]
         metrics = jnp.where(mcnt > 0, msum / jnp.maximum(mcnt, 1), jnp.nan)  # [R, M]
-        log = {"agent_reward": per_agent, "metrics": metrics, "t": t, "updates": upd}
+        # a non-finite loss or reward in this iteration (metric sums are 0 without updates)
+        finite = jnp.isfinite(msum).all(-1) & jnp.isfinite(per_agent).all(-1)  # [R]
+        log = {"agent_reward": per_agent, "metrics": metrics, "t": t, "updates": upd,
+               "finite": finite}
         return (runs, t, upd), log
 
     def run_chunk_fn(state: TrainState, n_iters: int):
         (runs, t, upd), logs = jax.lax.scan(
             iteration, (state.runs, state.t, state.updates), None, length=n_iters)
         new = TrainState(runs=runs, t=t, iteration=state.iteration + n_iters, updates=upd)
+        logs["state_finite"] = tree_finite(runs.learner)                  # [R] at chunk end
         return new, logs
 
     run_chunk = jax.jit(run_chunk_fn, static_argnums=1, donate_argnums=0)
     return init_jit, run_chunk
+
+
+def tree_finite(tree) -> jax.Array:
+    """[R] bool: every floating leaf of each run (leading axis R) is finite."""
+    flags = [jnp.isfinite(x).reshape(x.shape[0], -1).all(-1)
+             for x in jax.tree.leaves(tree) if jnp.issubdtype(x.dtype, jnp.inexact)]
+    return jnp.stack(flags).all(0)
 
 
 def schedule(total_transitions: int, n_envs: int, batch_size: int, steps_per_update: int,

@@ -1,0 +1,166 @@
+"""The learner protocol every algorithm implements, and small helpers they share.
+
+A `Learner` is a frozen bundle of pure functions plus the metadata the trainer, the CLI and
+the benchmarks need. The trainer only ever calls these functions; it names no algorithm.
+
+Shapes: N agents, B samples, D = max obs dim (observations zero-padded), A = max action dim.
+
+* ``init(key, cfg, spec, hparams=None) -> state``: a fresh learner state (a pytree whose
+  static parts, such as ``cfg`` and ``spec``, are non-pytree fields). ``hparams`` is the
+  learner's sweepable hyperparameter pytree (`default_hparams(cfg)` when None); it lives in
+  the state so `jax.vmap` over it sweeps a hyperparameter like a seed.
+* ``update_step(state, batch, key) -> (state, metrics)``: one gradient step on a
+  `c2e_jax.types.Batch` (obs [B, N, D], actions [B, N] int32, raw rewards [B, N], next_obs
+  [B, N, D], dones [B, N], whole-buffer reward statistics); ``metrics`` is a dict of float32
+  scalars whose keys include `metric_names`.
+* ``act(state, obs, key, explore, t) -> actions``: obs [..., N, D] -> int32 [..., N], never a
+  padded action. ``explore`` is a Python bool (False = greedy). ``t`` is the int32 number of
+  environment transitions the run has made so far (summed over its parallel envs; the
+  ε-greedy learners anneal on it, the others ignore it).
+* ``default_hparams(cfg) -> hparams``: the sweepable leaves from the config's defaults.
+
+`config_cls` is the algorithm's frozen config dataclass (validated on construction; every
+field is settable from the command line as ``algo.<field>=value``); `sweepable_fields` are the
+`hparams` leaves that ``sweep.<field>=[...]`` may vmap over.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Learner:
+    """One algorithm behind the shared protocol (hashable by identity, so compiled programs
+    are cached per learner)."""
+
+    name: str
+    config_cls: type
+    init: Callable[..., Any]
+    update_step: Callable[..., Any]
+    act: Callable[..., Any]
+    default_hparams: Callable[..., Any]
+    sweepable_fields: tuple[str, ...]
+    metric_names: tuple[str, ...]
+    description: str = ""
+
+    def make_config(self, **fields):
+        """The algorithm's config with `fields` set (its own validation errors propagate)."""
+        return self.config_cls(**fields)
+
+
+# ----------------------------------------------------------------------------- config checks
+
+
+def is_int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def check_positive_ints(cfg, names, where: str) -> None:
+    for name in names:
+        v = getattr(cfg, name)
+        if not is_int(v) or v <= 0:
+            raise ValueError(f"{where}.{name} must be a positive int, got {v!r}")
+
+
+def check_bools(cfg, names, where: str) -> None:
+    for name in names:
+        if not isinstance(getattr(cfg, name), bool):
+            raise TypeError(f"{where}.{name} must be a bool, got {getattr(cfg, name)!r}")
+
+
+def coerce_finite_floats(cfg, names, where: str) -> None:
+    """Check that each field is a finite number and store it as a Python float."""
+    for name in names:
+        v = getattr(cfg, name)
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+            raise ValueError(f"{where}.{name} must be a finite number, got {v!r}")
+        object.__setattr__(cfg, name, float(v))
+
+
+def check_hidden(cfg, name: str, where: str) -> None:
+    """A non-empty tuple of positive ints (hidden layer widths), stored as a tuple."""
+    v = getattr(cfg, name)
+    try:
+        v = tuple(v)
+    except TypeError:
+        raise ValueError(f"{where}.{name} must be a non-empty tuple of positive ints, got "
+                         f"{v!r}") from None
+    object.__setattr__(cfg, name, v)
+    if len(v) == 0 or not all(is_int(h) and h > 0 for h in v):
+        raise ValueError(f"{where}.{name} must be a non-empty tuple of positive ints, got {v!r}")
+
+
+def check_choice(cfg, name: str, choices, where: str) -> None:
+    v = getattr(cfg, name)
+    if v not in choices:
+        raise ValueError(f"{where}.{name} must be one of {tuple(choices)}, got {v!r}")
+
+
+def check_ranges(values: dict, rules: dict, where: str) -> None:
+    """Raise ValueError naming the field if a concrete value breaks its rule.
+
+    rules: {name: (predicate, text)}; names without a rule are not checked."""
+    for name, v in values.items():
+        if name in rules:
+            ok, text = rules[name]
+            if not ok(v):
+                raise ValueError(f"{where}.{name} must be {text}, got {v}")
+
+
+def hparams_from_config(hparams_cls, cfg, fields, rules, overrides: dict, where: str):
+    """An `hparams_cls` pytree of float32 scalars from ``cfg``'s fields of the same names,
+    with ``overrides`` (validated against ``rules`` when concrete)."""
+    unknown = set(overrides) - set(fields)
+    if unknown:
+        raise ValueError(f"{where}: unknown fields {sorted(unknown)}; accepted: {tuple(fields)}")
+    vals = {f: overrides.get(f, getattr(cfg, f)) for f in fields}
+    concrete = {k: float(v) for k, v in vals.items() if isinstance(v, int | float)}
+    check_ranges(concrete, rules, where)
+    return hparams_cls(**{k: jnp.asarray(v, jnp.float32) for k, v in vals.items()})
+
+
+# ----------------------------------------------------------------------------- optimisation
+
+
+def adam_step(tx, grads, opt_state, params, lr):
+    """One optax transform step followed by ``params - lr * update`` (lr may be traced)."""
+    upd, opt_state = tx.update(grads, opt_state, params)
+    params = jax.tree_util.tree_map(lambda p, u: p - lr * u, params, upd)
+    return params, opt_state
+
+
+def soft_update(target, online, tau):
+    """Polyak averaging with a keep factor: theta_bar <- tau theta_bar + (1 - tau) theta."""
+    return jax.tree_util.tree_map(lambda t, o: tau * t + (1.0 - tau) * o, target, online)
+
+
+def leading_axis_norms(grads) -> jax.Array:
+    """Global L2 norm per index of the leading axis of every leaf: [L] (L = K or N)."""
+    leaves = jax.tree_util.tree_leaves(grads)
+    sq = sum(jnp.sum(jnp.square(g).reshape(g.shape[0], -1), axis=-1) for g in leaves)
+    return jnp.sqrt(sq)
+
+
+def clip_by_leading_axis_norm(grads, max_norm):
+    """Clip each slice along the leading axis (one member, or one agent) to ``max_norm``
+    with PyTorch's rule coef = max_norm / (norm + 1e-6) if < 1. Returns (grads, norms [L])."""
+    norms = leading_axis_norms(grads)
+    coef = jnp.minimum(1.0, max_norm / (norms + 1e-6))
+    clipped = jax.tree_util.tree_map(
+        lambda g: g * coef.reshape((-1,) + (1,) * (g.ndim - 1)), grads)
+    return clipped, norms
+
+
+def clip_by_global_norm(grads, max_norm):
+    """PyTorch's `clip_grad_norm_` over the whole pytree. Returns (grads, norm [])."""
+    leaves = jax.tree_util.tree_leaves(grads)
+    norm = jnp.sqrt(sum(jnp.sum(jnp.square(g)) for g in leaves))
+    coef = jnp.minimum(1.0, max_norm / (norm + 1e-6))
+    return jax.tree_util.tree_map(lambda g: g * coef, grads), norm

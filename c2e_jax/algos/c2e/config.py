@@ -1,0 +1,244 @@
+"""Static configuration of the C2E-MARL learner.
+
+`C2EConfig` is a frozen dataclass: structural choices (sizes, ensemble size, target mode)
+are compile-time constants, while the continuous hyperparameters in it only provide the
+*defaults* of `c2e_jax.learner.HParams`, the traced pytree that lives in the learner state
+(so one compiled program can sweep e.g. the learning rate or the dropout with `jax.vmap`).
+
+Defaults follow the paper's Table 1 (actor [128, 128], encoder [128], critic linear 128,
+lr 1e-3 with Adam, K = 5, dropout 0.01, gamma 0.99, tau 0.995) and MAAC for the rest
+(batch 1024, alpha = 1 / reward_scale = 0.01, 4 attention heads, weight decay 1e-3 on the
+critic, gradient clips 10 N and 0.5, regularisers 1e-3). Choices the paper leaves open are
+recorded in ``docs/decisions.md``.
+
+Ablations (paper Section 5.5) are config values, see `C2EConfig.variant`:
+
+- ``ensemble_size=1, num_candidates=1``: "w/o En";
+- ``contrastive_weight=0``: "w/o CL" (the InfoNCE computation is skipped entirely);
+- both: "w/o En&CL" (MAAC with dropout in the encoder; with ``dropout=0``,
+  ``bootstrap_prob=1`` and ``entropy_in_discount=False`` it is MAAC's update, up to
+  tau and the target-mode bookkeeping);
+- ``target_mode="min"``: "w/ Maxmin"; ``target_mode="mean"``: "w/ Average".
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+TARGET_MODES = ("random_min", "min", "mean")
+
+
+# Named paper variants (Section 5.5 ablations, Table 3 targets, and MAAC's own update) as
+# overrides of the defaults; `C2EConfig.variant` and the trainer's `algo=` presets use these.
+VARIANTS: dict[str, dict] = {
+    "c2e": {},
+    "wo_en": {"ensemble_size": 1, "num_candidates": 1},
+    "wo_cl": {"contrastive_weight": 0.0},
+    "wo_en_cl": {"ensemble_size": 1, "num_candidates": 1, "contrastive_weight": 0.0},
+    "maxmin": {"target_mode": "min"},
+    "average": {"target_mode": "mean"},
+    "maac": {"ensemble_size": 1, "num_candidates": 1, "contrastive_weight": 0.0,
+             "dropout": 0.0, "bootstrap_prob": 1.0, "bootstrap_masks": False,
+             "entropy_in_discount": False},
+}
+
+
+# one-line help of each field for `--help` (the CLI falls back to the class docstring)
+FIELD_HELP = {
+    "actor_lr": "Adam learning rate of the actors (paper: 1e-3)",
+    "critic_lr": "Adam learning rate of the critics and encoders (paper: 1e-3)",
+    "dropout": "dropout probability d_p in the encoders (InfoNCE positives; paper 0.01)",
+    "gamma": "discount factor",
+    "tau": "target keep factor: target <- tau target + (1 - tau) online (paper: 0.995)",
+    "alpha": "entropy temperature = 1 / MAAC's reward_scale (0.01)",
+    "contrastive_weight": "weight of the InfoNCE loss (0 = w/o CL: not compiled)",
+    "contrastive_temperature": "InfoNCE temperature of Eq. 9",
+    "bootstrap_prob": "Bernoulli probability of the per-member bootstrap masks",
+    "critic_weight_decay": "L2 weight decay inside the critic's Adam (MAAC: 1e-3)",
+    "critic_clip_per_agent": "critic gradient-norm clip = this x N (MAAC: 10 N)",
+    "policy_clip": "per-agent policy gradient-norm clip (MAAC: 0.5)",
+    "attention_reg": "weight of the attention-logit regulariser (MAAC: 1e-3)",
+    "logit_reg": "weight of the policy-logit regulariser (MAAC: 1e-3)",
+    "leaky_slope": "LeakyReLU negative slope",
+    "norm_eps": "epsilon of the input normalisation",
+    "norm_momentum": "momentum of the rollout policies' running input statistics",
+    "scale_shared_grads": "scale the shared critic gradients by 1/N (MAAC)",
+}
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+@dataclasses.dataclass(frozen=True)
+class C2EConfig:
+    """Static learner configuration (hashable; stored as a non-pytree field of the state).
+
+    Structural fields (compile-time):
+      actor_hidden: hidden units of every actor MLP (leaky ReLU).
+      encoder_hidden: width H of the state / state-action encoders and of the attention
+        embedding (MAAC's critic hidden dim); the Q head input is ``2 * encoder_hidden``.
+      critic_hidden: width of the Q head's hidden linear layer.
+      attention_heads: number of attention heads; must divide ``encoder_hidden``.
+      ensemble_size: K critic members.
+      num_candidates: |C_i|, members drawn per agent and update for the random min (Eq. 8).
+      target_mode: "random_min" (C2E-MARL), "min" (w/ Maxmin) or "mean" (w/ Average).
+      batch_size: replay batch size B the trainer samples (the learner accepts any B).
+      contrastive_batch: if set, only the first ``contrastive_batch`` samples of the batch
+        are used as anchors/positives/negatives of InfoNCE (saves the B^2 cost).
+      entropy_in_discount: True = paper Eq. 8 ``y = r + g (Q - a log pi)``;
+        False = MAAC ``y = r + g Q - a log pi``.
+      bootstrap_masks: False skips drawing masks (equivalent to bootstrap_prob=1).
+    Continuous defaults (copied into `HParams`, which is what the update uses):
+      actor_lr, critic_lr, dropout, gamma, tau, alpha (= 1 / reward_scale),
+      contrastive_weight, contrastive_temperature, bootstrap_prob.
+    Fixed MAAC constants: critic_weight_decay, critic_clip_per_agent (clip = value * N),
+      policy_clip, attention_reg, logit_reg, leaky_slope, norm_eps, norm_momentum,
+      scale_shared_grads (1/N on the shared critic parameters).
+    """
+
+    # structure
+    actor_hidden: tuple[int, ...] = (128, 128)
+    encoder_hidden: int = 128
+    critic_hidden: int = 128
+    attention_heads: int = 4
+    ensemble_size: int = 5
+    num_candidates: int = 2
+    target_mode: str = "random_min"
+    batch_size: int = 1024
+    contrastive_batch: int | None = None
+    entropy_in_discount: bool = True
+    bootstrap_masks: bool = True
+    # continuous defaults of HParams
+    actor_lr: float = 1e-3
+    critic_lr: float = 1e-3
+    dropout: float = 0.01
+    gamma: float = 0.99
+    tau: float = 0.995
+    alpha: float = 0.01
+    contrastive_weight: float = 1.0
+    contrastive_temperature: float = 1.0
+    bootstrap_prob: float = 0.5
+    # MAAC constants
+    critic_weight_decay: float = 1e-3
+    critic_clip_per_agent: float = 10.0
+    policy_clip: float = 0.5
+    attention_reg: float = 1e-3
+    logit_reg: float = 1e-3
+    leaky_slope: float = 0.01
+    norm_eps: float = 1e-5
+    norm_momentum: float = 0.1
+    scale_shared_grads: bool = True
+
+    def __post_init__(self):
+        object.__setattr__(self, "actor_hidden", tuple(self.actor_hidden))
+        if len(self.actor_hidden) == 0 or not all(
+            _is_int(h) and h > 0 for h in self.actor_hidden
+        ):
+            raise ValueError(
+                f"C2EConfig.actor_hidden must be a non-empty tuple of positive ints, "
+                f"got {self.actor_hidden!r}"
+            )
+        for name in ("encoder_hidden", "critic_hidden", "attention_heads", "ensemble_size",
+                     "num_candidates", "batch_size"):
+            v = getattr(self, name)
+            if not _is_int(v) or v <= 0:
+                raise ValueError(f"C2EConfig.{name} must be a positive int, got {v!r}")
+        if self.encoder_hidden % self.attention_heads:
+            raise ValueError(
+                f"C2EConfig.attention_heads ({self.attention_heads}) must divide "
+                f"encoder_hidden ({self.encoder_hidden})"
+            )
+        if self.target_mode not in TARGET_MODES:
+            raise ValueError(
+                f"C2EConfig.target_mode must be one of {TARGET_MODES}, got {self.target_mode!r}"
+            )
+        if self.target_mode == "random_min" and self.num_candidates > self.ensemble_size:
+            raise ValueError(
+                f"C2EConfig.num_candidates ({self.num_candidates}) must be <= ensemble_size "
+                f"({self.ensemble_size}); for ensemble_size=1 set num_candidates=1 "
+                "(or use C2EConfig.variant('wo_en'))"
+            )
+        if self.contrastive_batch is not None and (
+            not _is_int(self.contrastive_batch) or self.contrastive_batch < 2
+        ):
+            raise ValueError(
+                f"C2EConfig.contrastive_batch must be None or an int >= 2, "
+                f"got {self.contrastive_batch!r}"
+            )
+        for name in ("entropy_in_discount", "bootstrap_masks", "scale_shared_grads"):
+            if not isinstance(getattr(self, name), bool):
+                raise TypeError(f"C2EConfig.{name} must be a bool, got {getattr(self, name)!r}")
+        for name in ("actor_lr", "critic_lr", "gamma", "tau", "alpha", "contrastive_weight",
+                     "contrastive_temperature", "bootstrap_prob", "dropout",
+                     "critic_weight_decay", "critic_clip_per_agent", "policy_clip",
+                     "attention_reg", "logit_reg", "leaky_slope", "norm_eps", "norm_momentum"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+                raise ValueError(f"C2EConfig.{name} must be a finite number, got {v!r}")
+            object.__setattr__(self, name, float(v))
+        check_hparam_ranges({f: getattr(self, f) for f in HPARAM_DEFAULT_FIELDS}, "C2EConfig")
+        for name in ("critic_weight_decay", "attention_reg", "logit_reg", "leaky_slope"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"C2EConfig.{name} must be >= 0, got {getattr(self, name)}")
+        for name in ("critic_clip_per_agent", "policy_clip", "norm_eps"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"C2EConfig.{name} must be > 0, got {getattr(self, name)}")
+        if not 0.0 < self.norm_momentum <= 1.0:
+            raise ValueError(f"C2EConfig.norm_momentum must be in (0, 1], got {self.norm_momentum}")
+
+    @property
+    def reward_scale(self) -> float:
+        """MAAC's reward_scale = 1 / alpha."""
+        return 1.0 / self.alpha if self.alpha > 0 else math.inf
+
+    @property
+    def use_contrastive(self) -> bool:
+        """Whether the InfoNCE branch is compiled at all (static)."""
+        return self.contrastive_weight > 0.0
+
+    def replace(self, **changes) -> C2EConfig:
+        return dataclasses.replace(self, **changes)
+
+    @classmethod
+    def variant(cls, name: str, **overrides) -> C2EConfig:
+        """Config of a named paper variant, with extra field overrides.
+
+        Names: "c2e" (default C2E-MARL), "wo_en" (K=1), "wo_cl" (no InfoNCE),
+        "wo_en_cl" (both), "maxmin" (min over all K), "average" (mean over K),
+        "maac" (K=1, no InfoNCE, no dropout, no bootstrap masks, MAAC target form).
+        """
+        if name not in VARIANTS:
+            raise ValueError(f"C2EConfig.variant: unknown name {name!r}; use one of "
+                             f"{tuple(VARIANTS)}")
+        return cls(**{**VARIANTS[name], **overrides})
+
+
+# Continuous fields of C2EConfig that seed HParams (same names).
+HPARAM_DEFAULT_FIELDS = ("actor_lr", "critic_lr", "dropout", "gamma", "tau", "alpha",
+                         "contrastive_weight", "contrastive_temperature", "bootstrap_prob")
+
+
+def check_hparam_ranges(values: dict, where: str) -> None:
+    """Raise ValueError naming the field if a (concrete) hyperparameter is out of range."""
+    rules = {
+        "actor_lr": (lambda v: v >= 0, ">= 0"),
+        "critic_lr": (lambda v: v >= 0, ">= 0"),
+        "dropout": (lambda v: 0 <= v < 1, "in [0, 1)"),
+        "gamma": (lambda v: 0 <= v <= 1, "in [0, 1]"),
+        "tau": (lambda v: 0 <= v <= 1, "in [0, 1]"),
+        "alpha": (lambda v: v >= 0, ">= 0"),
+        "contrastive_weight": (lambda v: v >= 0, ">= 0"),
+        "contrastive_temperature": (lambda v: v > 0, "> 0"),
+        "bootstrap_prob": (lambda v: 0 < v <= 1, "in (0, 1]"),
+    }
+    for name, v in values.items():
+        ok, text = rules[name]
+        if not ok(v):
+            raise ValueError(f"{where}.{name} must be {text}, got {v}")
+
+
+# `algo.lr=` / `sweep.lr=` set both learning rates; `--help` reads the field help
+C2EConfig.ALIASES = {"lr": ("actor_lr", "critic_lr")}
+C2EConfig.FIELD_HELP = FIELD_HELP

@@ -1,0 +1,498 @@
+"""The C2E-MARL learner: pure functional `init`, `update_step` and `act`.
+
+Usage from other JAX code::
+
+    from c2e_jax.config import C2EConfig
+    from c2e_jax.learner import init, update_step, act, default_hparams
+    cfg = C2EConfig()                                   # paper Table 1 + MAAC defaults
+    state = init(jax.random.key(0), cfg, env_spec)      # LearnerState pytree
+    state, metrics = jax.jit(update_step)(state, batch, key)   # batch: c2e_jax.types.Batch
+    actions = act(state, obs, key, explore=True)        # obs [..., N, D] -> int32 [..., N]
+
+    # sweep a continuous hyperparameter (or seeds) inside one program:
+    hps = jax.vmap(lambda lr: default_hparams(cfg).replace(critic_lr=lr))(jnp.array([1e-3, 3e-4]))
+    states = jax.vmap(init, in_axes=(0, None, None, 0))(keys, cfg, env_spec, hps)
+    states, metrics = jax.jit(jax.vmap(update_step))(states, batches, keys)
+
+One `update_step` is one MAAC gradient step extended by C2E-MARL (spec 5.6-5.8, paper
+Algorithm 1 lines 10-18): target actions from the target policies, the ensemble target of Eq. 8,
+every member's masked TD loss plus the attention regulariser plus the InfoNCE loss of Eq. 9
+(one backward pass for the critic side), per-member gradient handling (1/N on shared
+parameters, clip 10 N, Adam with weight decay), then the actor step on the mean of the *updated*
+critics (Eq. 6, MAAC baseline), and the soft target updates.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+import optax
+
+from c2e_jax.algos import base
+from c2e_jax.algos.c2e import losses
+from c2e_jax.algos.c2e.config import HPARAM_DEFAULT_FIELDS, C2EConfig, check_hparam_ranges
+from c2e_jax.nets.actor import Actor
+from c2e_jax.nets.attention import (
+    CriticMember,
+    critic_inputs,
+    fused_encode,
+    fused_ensemble,
+    fused_similarity,
+)
+from c2e_jax.nets.common import (
+    action_mask,
+    batch_norm,
+    dropout_seed,
+    normalise_with_stats,
+    obs_mask,
+)
+from c2e_jax.types import Batch, EnvSpec
+
+SWEEPABLE_FIELDS = HPARAM_DEFAULT_FIELDS
+SHARED_CRITIC_PARAMS = ("enc_sa_kernel", "enc_sa_bias", "key", "query", "value", "value_bias")
+
+
+@flax.struct.dataclass
+class HParams:
+    """Continuous, sweepable hyperparameters (float32 scalars, pytree leaves).
+
+    actor_lr, critic_lr: Adam step sizes. dropout: encoder dropout probability in [0, 1).
+    gamma: discount. tau: target keep factor, theta_bar <- tau theta_bar + (1 - tau) theta.
+    alpha: entropy temperature (= 1 / MAAC reward_scale). contrastive_weight: weight of the
+    InfoNCE term (only used if the static config enables InfoNCE). contrastive_temperature: the
+    InfoNCE temperature. bootstrap_prob: Bernoulli probability of the bootstrap masks.
+    """
+
+    actor_lr: jax.Array
+    critic_lr: jax.Array
+    dropout: jax.Array
+    gamma: jax.Array
+    tau: jax.Array
+    alpha: jax.Array
+    contrastive_weight: jax.Array
+    contrastive_temperature: jax.Array
+    bootstrap_prob: jax.Array
+
+
+def default_hparams(cfg: C2EConfig, **overrides) -> HParams:
+    """HParams from the config's continuous defaults, with optional overrides (validated when
+    concrete)."""
+    unknown = set(overrides) - set(SWEEPABLE_FIELDS)
+    if unknown:
+        raise ValueError(f"default_hparams: unknown fields {sorted(unknown)}; "
+                         f"accepted: {SWEEPABLE_FIELDS}")
+    vals = {f: overrides.get(f, getattr(cfg, f)) for f in SWEEPABLE_FIELDS}
+    concrete = {k: float(v) for k, v in vals.items() if isinstance(v, int | float)}
+    check_hparam_ranges(concrete, "HParams")
+    return HParams(**{k: jnp.asarray(v, jnp.float32) for k, v in vals.items()})
+
+
+@flax.struct.dataclass
+class LearnerState:
+    """Everything `update_step` needs.
+
+    actor_params: stacked actor parameters (leading agent axis N on every leaf).
+    critic_params: K stacked critic members (leading axis K), including the InfoNCE matrices
+      ``nce_W`` [K, N, 2H, 2H] when the contrastive loss is enabled.
+    target_actor_params, target_critic_params: target copies (same structure).
+    actor_opt_state, critic_opt_state: optax states (Adam; critic with weight decay).
+    actor_norm_mean, actor_norm_var: [N, D] running statistics of the actors' input
+      normalisation (MAAC BatchNorm eval mode; updated with momentum 0.1 in policy updates).
+    step: int32 number of updates done. hparams: `HParams`.
+    cfg, spec: static `C2EConfig` and `EnvSpec` (not pytree leaves).
+    """
+
+    actor_params: dict
+    critic_params: dict
+    target_actor_params: dict
+    target_critic_params: dict
+    actor_opt_state: optax.OptState
+    critic_opt_state: optax.OptState
+    actor_norm_mean: jax.Array
+    actor_norm_var: jax.Array
+    step: jax.Array
+    hparams: HParams
+    cfg: C2EConfig = flax.struct.field(pytree_node=False)
+    spec: EnvSpec = flax.struct.field(pytree_node=False)
+
+    @property
+    def nce_W(self):
+        """The InfoNCE bilinear matrices W_ij, [K, N, 2H, 2H] (None if disabled)."""
+        return self.critic_params.get("nce_W")
+
+
+# ----------------------------------------------------------------------------- modules
+
+
+def make_actor(cfg: C2EConfig, spec: EnvSpec) -> Actor:
+    return Actor(spec=spec, hidden=tuple(cfg.actor_hidden), slope=cfg.leaky_slope)
+
+
+def make_critic_member(cfg: C2EConfig, spec: EnvSpec) -> CriticMember:
+    return CriticMember(spec=spec, hidden=cfg.encoder_hidden, critic_hidden=cfg.critic_hidden,
+                        heads=cfg.attention_heads, slope=cfg.leaky_slope,
+                        contrastive=cfg.use_contrastive)
+
+
+def _actor_tx():
+    return optax.scale_by_adam(b1=0.9, b2=0.999, eps=1e-8)
+
+
+def _critic_tx(cfg: C2EConfig):
+    # torch Adam(weight_decay=wd): L2 term added to the (clipped) gradient inside Adam.
+    return optax.chain(optax.add_decayed_weights(cfg.critic_weight_decay),
+                       optax.scale_by_adam(b1=0.9, b2=0.999, eps=1e-8))
+
+
+# ----------------------------------------------------------------------------- init
+
+
+def init(key: jax.Array, cfg: C2EConfig, env_spec: EnvSpec,
+         hparams: HParams | None = None) -> LearnerState:
+    """Fresh learner state: independent initialisation of every actor and critic member,
+    hard-copied targets, zeroed optimiser states, running stats mean 0 / var 1."""
+    if not isinstance(cfg, C2EConfig):
+        raise TypeError(f"init: cfg must be a C2EConfig, got {type(cfg).__name__}")
+    if not isinstance(env_spec, EnvSpec):
+        raise TypeError(f"init: env_spec must be a c2e_jax.types.EnvSpec, got "
+                        f"{type(env_spec).__name__}")
+    if env_spec.num_agents < 2:
+        raise ValueError(f"init: the attention critic needs >= 2 agents, got "
+                         f"{env_spec.num_agents}")
+    hp = default_hparams(cfg) if hparams is None else hparams
+    return _init_jit(key, cfg, env_spec, hp)
+
+
+@functools.partial(jax.jit, static_argnums=(1, 2))
+def _init_jit(key: jax.Array, cfg: C2EConfig, env_spec: EnvSpec, hp: HParams) -> LearnerState:
+    n, d, a = env_spec.num_agents, env_spec.max_obs_dim, env_spec.max_action_dim
+    ka, kc = jax.random.split(key)
+    actor = make_actor(cfg, env_spec)
+    actor_params = actor.init(ka, jnp.zeros((n, 2, d)))["params"]
+    member = make_critic_member(cfg, env_spec)
+    x = jnp.zeros((n, 2, d + a))
+    critic_params = jax.vmap(lambda k: member.init(k, x)["params"])(
+        jax.random.split(kc, cfg.ensemble_size))
+    return LearnerState(
+        actor_params=actor_params,
+        critic_params=critic_params,
+        target_actor_params=actor_params,
+        target_critic_params=critic_params,
+        actor_opt_state=_actor_tx().init(actor_params),
+        critic_opt_state=_critic_tx(cfg).init(critic_params),
+        actor_norm_mean=jnp.zeros((n, d), jnp.float32),
+        actor_norm_var=jnp.ones((n, d), jnp.float32),
+        step=jnp.zeros((), jnp.int32),
+        hparams=hp,
+        cfg=cfg,
+        spec=env_spec,
+    )
+
+
+# ----------------------------------------------------------------------------- helpers
+
+
+def _check_batch(batch: Batch, spec: EnvSpec) -> int:
+    if not isinstance(batch, Batch):
+        raise TypeError(f"update_step: batch must be a c2e_jax.types.Batch, got "
+                        f"{type(batch).__name__}")
+    n, d = spec.num_agents, spec.max_obs_dim
+    if batch.obs.ndim != 3 or batch.obs.shape[1:] != (n, d):
+        raise ValueError(f"update_step: batch.obs must be [B, {n}, {d}], got {batch.obs.shape}")
+    b = batch.obs.shape[0]
+    expected = {"actions": (b, n), "rewards": (b, n), "next_obs": (b, n, d), "dones": (b, n),
+                "reward_mean": (n,), "reward_std": (n,)}
+    for name, shape in expected.items():
+        got = getattr(batch, name).shape
+        if tuple(got) != shape:
+            raise ValueError(f"update_step: batch.{name} must have shape {shape}, got {got}")
+    if b < 2:
+        raise ValueError(f"update_step: batch size must be >= 2 (batch statistics), got {b}")
+    return b
+
+
+def _scale_shared(grads: dict, scale: float) -> dict:
+    return {k: (v * scale if k in SHARED_CRITIC_PARAMS else v) for k, v in grads.items()}
+
+
+def contrastive_term(critic_params: dict, x_sa: jax.Array, z_anchor: jax.Array,
+                     seed: jax.Array, hp: HParams, cfg: C2EConfig, spec: EnvSpec):
+    """InfoNCE of every member and agent (Eq. 9, Algorithm 2).
+
+    The anchors ``z_anchor`` [K, N, B, 2H] come from the critic's own forward pass (first dropout
+    mask); the positives are a second pass of the same encoder on the same input with an
+    independent mask (``seed``). Only the first ``cfg.contrastive_batch`` samples (default all)
+    act as anchors, positives and in-batch negatives.
+    Returns (loss [K, N], top-1 accuracy [K, N]).
+    """
+    b = x_sa.shape[1]
+    bc = min(cfg.contrastive_batch or b, b)
+    z_pos, _ = fused_encode(critic_params, x_sa[:, :bc], spec, cfg.attention_heads,
+                            cfg.leaky_slope, seed, hp.dropout)
+    logits, pos = fused_similarity(critic_params, z_anchor[:, :, :bc], z_pos,
+                                   hp.contrastive_temperature)
+    return losses.infonce_loss(logits, pos)
+
+
+def critic_objective(critic_params: dict, x_sa: jax.Array, act_onehot: jax.Array, y: jax.Array,
+                     masks: jax.Array, seeds, hp: HParams, cfg: C2EConfig, spec: EnvSpec):
+    """Summed critic-side loss of all members (differentiated once per update).
+
+    sum_k sum_i [ masked TD MSE_ki + attention_reg * reg_ki + w_cl * InfoNCE_ki ].
+    The InfoNCE term reaches only the encoders (state-action, state, attention) and W; the TD
+    term reaches everything but W. Members share no parameters, so each member's gradient is
+    the gradient of its own terms.
+
+    Args:
+      x_sa: [N, B, D+A] batch-normalised critic input; act_onehot: [N, B, A]; y: [N, B] target;
+      masks: [K, B] bootstrap masks; seeds: (anchor dropout seed, positive dropout seed).
+    Returns: (total, aux dict with q [K, N, B], td [K, N], reg [K, N] and, if enabled,
+      nce [K, N], acc [K, N]).
+    """
+    q_all, z, reg = fused_ensemble(critic_params, x_sa, spec, cfg.attention_heads,
+                                   cfg.leaky_slope, seeds[0], hp.dropout)
+    q = jnp.sum(q_all * act_onehot, axis=-1)  # [K, N, B]
+    td = losses.masked_td_loss(q, y, masks)  # [K, N]
+    total = jnp.sum(td) + cfg.attention_reg * jnp.sum(reg)
+    aux = {"q": q, "td": td, "reg": reg}
+    if cfg.use_contrastive:
+        nce, acc = contrastive_term(critic_params, x_sa, z, seeds[1], hp, cfg, spec)
+        total = total + hp.contrastive_weight * jnp.sum(nce)
+        aux.update(nce=nce, acc=acc)
+    return total, aux
+
+
+# ----------------------------------------------------------------------------- update
+
+
+@flax.struct.dataclass
+class UpdateDraws:
+    """Every random draw of one `update_step` (the seam that lets a test inject them).
+
+    next_gumbel:    [N, B, A] Gumbel noise of the target actions, a' = argmax(logits' + g).
+    candidates:     [K, N] bool, C_i of Eq. 8 (all True unless target_mode="random_min").
+    masks:          [K, B] bootstrap masks (all ones for K = 1 or bootstrap_masks=False).
+    dropout_anchor, dropout_positive: uint32 [2] seeds of the two InfoNCE dropout views
+                    (`c2e_jax.nets.common.hash_uniform`); the anchor view is the TD pass.
+    policy_gumbel:  [N, B, A] Gumbel noise of the policy-update actions a_hat ~ pi.
+    """
+
+    next_gumbel: jax.Array
+    candidates: jax.Array
+    masks: jax.Array
+    dropout_anchor: jax.Array
+    dropout_positive: jax.Array
+    policy_gumbel: jax.Array
+
+
+def sample_draws(key: jax.Array, cfg: C2EConfig, spec: EnvSpec, batch_size: int,
+                 bootstrap_prob=0.5, dtype=jnp.float32) -> UpdateDraws:
+    """The draws `update_step` makes from ``key`` (a categorical sample is the argmax of
+    logits plus Gumbel noise of the logits' dtype, exactly as `jax.random.categorical`).
+    ``bootstrap_prob`` may be traced (it is an `HParams` leaf)."""
+    n, a_dim, k_ens = spec.num_agents, spec.max_action_dim, cfg.ensemble_size
+    k_next, k_cand, k_boot, k_d1, k_d2, k_pol = jax.random.split(key, 6)
+    cand = (losses.candidate_mask(k_cand, k_ens, n, cfg.num_candidates)
+            if cfg.target_mode == "random_min" else jnp.ones((k_ens, n), bool))
+    # Bootstrap masks only diversify an ensemble: a single critic (K = 1, "w/o En") keeps
+    # its whole batch (docs/decisions.md).
+    masks = (losses.bootstrap_masks(k_boot, k_ens, batch_size, bootstrap_prob)
+             if cfg.bootstrap_masks and k_ens > 1 else jnp.ones((k_ens, batch_size), dtype))
+    shape = (n, batch_size, a_dim)
+    return UpdateDraws(next_gumbel=jax.random.gumbel(k_next, shape, dtype), candidates=cand,
+                       masks=masks, dropout_anchor=dropout_seed(k_d1),
+                       dropout_positive=dropout_seed(k_d2),
+                       policy_gumbel=jax.random.gumbel(k_pol, shape, dtype))
+
+
+def update_step(state: LearnerState, batch: Batch, key: jax.Array):
+    """One C2E-MARL update (critic ensemble + InfoNCE, then actors, then targets).
+
+    Args:
+      state: `LearnerState`.
+      batch: `c2e_jax.types.Batch` with obs [B, N, D] float32 (zero-padded), actions [B, N]
+        int32, rewards [B, N] raw, next_obs [B, N, D], dones [B, N] float (1 = terminal),
+        reward_mean [N], reward_std [N] (whole-buffer statistics for standardisation).
+      key: PRNG key (target actions, candidate sets, bootstrap masks, dropout masks,
+        policy actions), expanded by `sample_draws`.
+    Returns:
+      (new state, metrics) with float32 scalar metrics: critic_loss (masked TD MSE, mean over
+      members and agents), policy_loss (mean over agents), infonce_loss, infonce_acc (mean over
+      members and agents; 0 when InfoNCE is disabled), q_mean, q_ensemble_std (std over members
+      of Q(o, a), mean over agents and samples), target_mean, entropy, attention_reg,
+      critic_grad_norm (pre-clip, mean over members), policy_grad_norm (pre-clip, mean over
+      agents).
+    """
+    b = _check_batch(batch, state.spec)
+    draws = sample_draws(key, state.cfg, state.spec, b, state.hparams.bootstrap_prob,
+                         _param_dtype(state))
+    return update_with_draws(state, batch, draws)
+
+
+def _param_dtype(state: LearnerState):
+    return jnp.result_type(state.actor_params["logits"]["kernel"])
+
+
+def update_with_draws(state: LearnerState, batch: Batch, draws: UpdateDraws):
+    """`update_step` with its random draws given (see `UpdateDraws`). Runs in the dtype of the
+    state's parameters (float32 in training; float64 in the reference test)."""
+    cfg, spec, hp = state.cfg, state.spec, state.hparams
+    b = _check_batch(batch, spec)
+    n, a_dim = spec.num_agents, spec.max_action_dim
+    om, am = obs_mask(spec), action_mask(spec)
+    actor = make_actor(cfg, spec)
+    heads, slope = cfg.attention_heads, cfg.leaky_slope
+    dt = _param_dtype(state)
+
+    obs = jnp.swapaxes(batch.obs, 0, 1).astype(dt)  # [N, B, D]
+    next_obs = jnp.swapaxes(batch.next_obs, 0, 1).astype(dt)
+    act_oh = jax.nn.one_hot(batch.actions.T, a_dim, dtype=dt)  # [N, B, A]
+    r = losses.standardise_rewards(batch.rewards, batch.reward_mean, batch.reward_std).T
+    done = batch.dones.T.astype(dt)
+
+    # ---- target: a' ~ target policy (batch-stat normalisation of o'), Eq. 8
+    xn, _, _ = batch_norm(next_obs, om, cfg.norm_eps)
+    next_logits, _ = actor.apply({"params": state.target_actor_params}, xn)
+    a_next = jnp.argmax(draws.next_gumbel + next_logits, axis=-1)  # a' ~ pi_bar(. | o')
+    a_next_oh = jax.nn.one_hot(a_next, a_dim, dtype=dt)
+    logp_next = jnp.sum(jax.nn.log_softmax(next_logits, axis=-1) * a_next_oh, axis=-1)
+    q_next_all, _, _ = fused_ensemble(state.target_critic_params,
+                                      critic_inputs(next_obs, a_next_oh, spec, cfg.norm_eps),
+                                      spec, heads, slope)
+    q_next = jnp.sum(q_next_all * a_next_oh, axis=-1)  # [K, N, B]
+    cand = draws.candidates if cfg.target_mode == "random_min" else None
+    q_red = losses.reduce_ensemble_target(q_next, cfg.target_mode, cand)
+    y = jax.lax.stop_gradient(losses.critic_target(
+        r, done, q_red, logp_next, hp.gamma, hp.alpha, cfg.entropy_in_discount))
+    masks = draws.masks
+
+    # ---- critic ensemble + InfoNCE: one backward pass
+    x_sa = critic_inputs(obs, act_oh, spec, cfg.norm_eps)
+
+    seeds = (draws.dropout_anchor, draws.dropout_positive)
+    c_grads, c_aux = jax.grad(critic_objective, has_aux=True)(
+        state.critic_params, x_sa, act_oh, y, masks, seeds, hp, cfg, spec)
+    if cfg.scale_shared_grads:
+        c_grads = _scale_shared(c_grads, 1.0 / n)
+    c_grads, c_norms = losses.clip_by_leading_axis_norm(c_grads, cfg.critic_clip_per_agent * n)
+    critic_params, critic_opt = base.adam_step(_critic_tx(cfg), c_grads, state.critic_opt_state,
+                                           state.critic_params, hp.critic_lr)
+
+    # ---- actors on the mean of the updated critics (Eq. 6, MAAC baseline)
+    xo, bmean, bvar = batch_norm(obs, om, cfg.norm_eps)
+    (logits, raw), actor_vjp = jax.vjp(
+        lambda p: actor.apply({"params": p}, xo), state.actor_params)
+    a_pol = jnp.argmax(draws.policy_gumbel + logits, axis=-1)  # a_hat ~ pi(. | o)
+    a_pol_oh = jax.nn.one_hot(a_pol, a_dim, dtype=dt)
+    q_pol_all, _, _ = fused_ensemble(critic_params,
+                                     critic_inputs(obs, a_pol_oh, spec, cfg.norm_eps),
+                                     spec, heads, slope)
+    q_pol = jnp.mean(q_pol_all, axis=0)  # [N, B, A]
+    (p_loss, p_aux), g_logits = jax.value_and_grad(
+        lambda lg, rw: losses.policy_loss(lg, rw, a_pol_oh, q_pol, am, hp.alpha, cfg.logit_reg),
+        argnums=(0, 1), has_aux=True)(logits, raw)
+    (a_grads,) = actor_vjp(g_logits)
+    a_grads, a_norms = losses.clip_by_leading_axis_norm(a_grads, cfg.policy_clip)
+    actor_params, actor_opt = base.adam_step(_actor_tx(), a_grads, state.actor_opt_state,
+                                         state.actor_params, hp.actor_lr)
+    mom = cfg.norm_momentum
+    norm_mean = (1 - mom) * state.actor_norm_mean + mom * bmean
+    norm_var = (1 - mom) * state.actor_norm_var + mom * bvar * (b / (b - 1))
+
+    # ---- targets
+    new_state = state.replace(
+        actor_params=actor_params,
+        critic_params=critic_params,
+        target_actor_params=losses.soft_update(state.target_actor_params, actor_params, hp.tau),
+        target_critic_params=losses.soft_update(state.target_critic_params, critic_params,
+                                                hp.tau),
+        actor_opt_state=actor_opt,
+        critic_opt_state=critic_opt,
+        actor_norm_mean=norm_mean,
+        actor_norm_var=norm_var,
+        step=state.step + 1,
+    )
+    q = c_aux["q"]
+    zero = jnp.zeros((), dt)
+    metrics = {
+        "critic_loss": jnp.mean(c_aux["td"]),
+        "policy_loss": jnp.mean(p_aux["loss"]),
+        "infonce_loss": jnp.mean(c_aux["nce"]) if cfg.use_contrastive else zero,
+        "infonce_acc": jnp.mean(c_aux["acc"]) if cfg.use_contrastive else zero,
+        "q_mean": jnp.mean(q),
+        "q_ensemble_std": jnp.mean(jnp.std(q, axis=0)),
+        "target_mean": jnp.mean(y),
+        "entropy": jnp.mean(p_aux["entropy"]),
+        "attention_reg": jnp.mean(c_aux["reg"]),
+        "critic_grad_norm": jnp.mean(c_norms),
+        "policy_grad_norm": jnp.mean(a_norms),
+    }
+    return new_state, {k: v.astype(dt) for k, v in metrics.items()}
+
+
+# ----------------------------------------------------------------------------- act
+
+
+def act(state: LearnerState, obs: jax.Array, key: jax.Array, explore: bool = True) -> jax.Array:
+    """Rollout actions from the current policies.
+
+    Args:
+      obs: [..., N, D] zero-padded observations (any number of leading batch dims).
+      key: PRNG key (used only when exploring).
+      explore: Python bool; True samples from pi_i, False takes the greedy argmax.
+    Returns: int32 actions [..., N]; padded actions are never chosen. Inputs are normalised
+    with the running statistics (MAAC's BatchNorm eval mode).
+    """
+    spec = state.spec
+    n, d = spec.num_agents, spec.max_obs_dim
+    if not isinstance(explore, bool):
+        raise TypeError(f"act: explore must be a Python bool, got {type(explore).__name__}")
+    if obs.ndim < 2 or obs.shape[-2:] != (n, d):
+        raise ValueError(f"act: obs must be [..., {n}, {d}], got {obs.shape}")
+    return _act_jit(state, obs, key, explore)
+
+
+@functools.partial(jax.jit, static_argnums=3)
+def _act_jit(state: LearnerState, obs: jax.Array, key: jax.Array, explore: bool) -> jax.Array:
+    spec, cfg = state.spec, state.cfg
+    n, d = spec.num_agents, spec.max_obs_dim
+    lead = obs.shape[:-2]
+    x = normalise_with_stats(obs.reshape(-1, n, d).astype(_param_dtype(state)),
+                             state.actor_norm_mean,
+                             state.actor_norm_var, obs_mask(spec), cfg.norm_eps)
+    logits, _ = make_actor(cfg, spec).apply({"params": state.actor_params},
+                                            jnp.swapaxes(x, 0, 1))
+    if explore:
+        a = jax.random.categorical(key, logits, axis=-1)
+    else:
+        a = jnp.argmax(logits, axis=-1)
+    return jnp.swapaxes(a, 0, 1).reshape(lead + (n,)).astype(jnp.int32)
+
+
+# ----------------------------------------------------------------------------- protocol
+
+METRIC_NAMES = ("critic_loss", "policy_loss", "infonce_loss", "infonce_acc", "q_mean",
+                "q_ensemble_std", "entropy", "critic_grad_norm", "policy_grad_norm")
+
+
+def _protocol_act(state: LearnerState, obs: jax.Array, key: jax.Array, explore: bool,
+                  t=None) -> jax.Array:
+    """`act` under the shared protocol (the env-step counter ``t`` is not used)."""
+    del t
+    return act(state, obs, key, explore)
+
+
+LEARNER = base.Learner(
+    name="c2e",
+    config_cls=C2EConfig,
+    init=init,
+    update_step=update_step,
+    act=_protocol_act,
+    default_hparams=default_hparams,
+    sweepable_fields=tuple(SWEEPABLE_FIELDS),
+    metric_names=METRIC_NAMES,
+    description="K attention critics (MAAC), random-min target, InfoNCE encoders, SAC actors",
+)

@@ -1,0 +1,329 @@
+"""Command line of `python -m c2e_jax.train`: `key=value` overrides, presets, `--help`.
+
+Every error is a `ConfigError` with a one-line message that names the key and what is
+accepted; `main` functions print it and exit with status 2 *before* anything is compiled.
+
+Keys:
+  * trainer fields (`TrainConfig`): `env`, `algo`, `seeds`, `seed`, `episodes`, `out`,
+    `resume`, `n_envs`, `buffer_capacity`, ... (see `--help`);
+  * `algo.<field>=v`: any field of the chosen algorithm's config class (the registry entry
+    of `algo=`, `c2e_jax.algos`); C2E's `algo.lr=v` sets both `actor_lr` and `critic_lr`;
+  * `sweep.<field>=[v1,v2,...]`: a grid over a hyperparameter that algorithm can vmap
+    (its `Learner.sweepable_fields`); several sweep keys give their Cartesian product.
+
+When resuming (`resume=DIR`), the keys of `RESUME_OVERRIDABLE` may change; any other key is
+accepted only when it repeats the run's saved value (so the original command with `resume=`
+added works), and refused with a one-line error otherwise.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import json
+import os
+import types
+import typing
+from typing import Any, Literal
+
+from c2e_jax import algos
+from c2e_jax.train.config import TASKS, ConfigError, TrainConfig, _one_line, aliases
+
+__all__ = ["ConfigError", "RESUME_OVERRIDABLE", "TrainConfig", "help_text", "learner_fields",
+           "parse_args", "parse_value", "validate"]
+
+STRUCTURAL_HINT = (
+    "structural fields (ensemble size, batch size, network sizes, ...) change array shapes "
+    "and cannot be vmapped; run one process per value instead"
+)
+
+
+# ------------------------------------------------------------------------ value parsing
+def _strip_optional(tp):
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        if len(args) == 1:
+            return args[0]
+    return tp
+
+
+def _describe(tp) -> str:
+    tp = _strip_optional(tp)
+    if typing.get_origin(tp) is Literal:
+        return " | ".join(repr(a) for a in typing.get_args(tp))
+    if typing.get_origin(tp) in (tuple, list):
+        return "list like [128,128]"
+    return getattr(tp, "__name__", str(tp))
+
+
+def parse_value(key: str, raw: str, tp) -> Any:
+    """Convert the string `raw` of `key` to the type `tp` or raise a one-line ConfigError."""
+    tp = _strip_optional(tp)
+    origin = typing.get_origin(tp)
+    s = raw.strip()
+    try:
+        if tp is bool:
+            low = s.lower()
+            if low in ("1", "true", "yes", "on"):
+                return True
+            if low in ("0", "false", "no", "off"):
+                return False
+            raise ValueError
+        if tp is int:
+            v = float(s) if any(c in s for c in ".eE") else int(s)
+            if float(v) != int(v):
+                raise ValueError
+            return int(v)
+        if tp is float:
+            return float(s)
+        if tp is str:
+            return s
+        if origin is Literal:
+            allowed = typing.get_args(tp)
+            for a in allowed:
+                if str(a) == s:
+                    return a
+            raise ConfigError(f"{key}={raw!r}: expected one of {', '.join(map(str, allowed))}")
+        if origin in (tuple, list):
+            args = typing.get_args(tp)
+            elem = args[0] if args else float
+            items = [x for x in s.strip("[]()").split(",") if x.strip()]
+            vals = [parse_value(key, x, elem) for x in items]
+            return tuple(vals) if origin is tuple else vals
+    except ConfigError:
+        raise
+    except ValueError:
+        raise ConfigError(f"{key}={raw!r}: expected {_describe(tp)}") from None
+    return s  # unknown annotation: keep the string, the config's own validation decides
+
+
+def parse_list(key: str, raw: str, tp) -> tuple:
+    s = raw.strip()
+    if not (s.startswith("[") and s.endswith("]")):
+        raise ConfigError(f"{key}={raw!r}: expected a list like [1e-3,5e-4]")
+    items = [x for x in s[1:-1].split(",") if x.strip()]
+    if not items:
+        raise ConfigError(f"{key}={raw!r}: the list is empty")
+    return tuple(parse_value(key, x, tp) for x in items)
+
+
+# ------------------------------------------------------------------- learner introspection
+def learner_fields(config_cls) -> dict[str, tuple[Any, Any, str]]:
+    """{name: (type, default, help)} of a learner config class (help from its FIELD_HELP,
+    the field metadata or its docstring)."""
+    hints = typing.get_type_hints(config_cls)
+    default = config_cls()
+    doc = _doc_lines(config_cls.__doc__ or "")
+    extra = getattr(config_cls, "FIELD_HELP", {})
+    out = {}
+    for f in dataclasses.fields(config_cls):
+        help_ = extra.get(f.name) or f.metadata.get("help") or doc.get(f.name, "")
+        out[f.name] = (hints.get(f.name, str), getattr(default, f.name), help_)
+    return out
+
+
+def _doc_lines(doc: str) -> dict[str, str]:
+    """Parse `name: description` lines of a docstring (Google style attribute lists)."""
+    res: dict[str, str] = {}
+    for line in doc.splitlines():
+        line = line.strip()
+        if ":" in line:
+            name, rest = line.split(":", 1)
+            name = name.strip().split(" ")[0]
+            if name.isidentifier() and rest.strip():
+                res.setdefault(name, rest.strip())
+    return res
+
+
+# ------------------------------------------------------------------------------ parsing
+def _suggest(key: str, options) -> str:
+    close = difflib.get_close_matches(key, list(options), n=1, cutoff=0.5)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def _split(argv: list[str]) -> dict[str, str]:
+    kv: dict[str, str] = {}
+    for a in argv:
+        if "=" not in a:
+            raise ConfigError(f"argument {a!r}: expected key=value (see --help)")
+        k, v = a.split("=", 1)
+        k = k.strip().removeprefix("--")
+        if not k:
+            raise ConfigError(f"argument {a!r}: empty key")
+        if k in kv:
+            raise ConfigError(f"{k}: given twice")
+        kv[k] = v
+    return kv
+
+
+TOP_FIELDS = {f.name: f for f in dataclasses.fields(TrainConfig) if not f.metadata.get("hidden")}
+RESUME_OVERRIDABLE = ("episodes", "progress", "ckpt_every", "keep_checkpoints",
+                      "max_memory_fraction", "resume_step")
+
+
+def _entry(name: str) -> algos.Algo:
+    try:
+        return algos.get(name)
+    except ValueError as e:
+        raise ConfigError(f"algo={name!r}: {_one_line(e)}") from None
+
+
+def _parse_learner_keys(kv: dict, entry: algos.Algo):
+    """(algo overrides {field: value}, sweep grids {name: values}) of the algo./sweep. keys."""
+    cls = entry.config_cls
+    lfields = learner_fields(cls)
+    alias = aliases(cls)
+    sw = entry.learner.sweepable_fields
+    algo_over: dict[str, Any] = {}
+    sweep: dict[str, tuple] = {}
+    for k, raw in kv.items():
+        if k.startswith("algo."):
+            name = k[5:]
+            for t in alias.get(name, (name,)):
+                if t not in lfields:
+                    raise ConfigError(
+                        f"{k}: unknown field of algo={entry.name}{_suggest(name, lfields)}; "
+                        "accepted: " + ", ".join(sorted(lfields)))
+                algo_over[t] = parse_value(k, raw, lfields[t][0])
+        elif k.startswith("sweep."):
+            name = k[6:]
+            targets = alias.get(name, (name,))
+            for t in targets:
+                if t not in sw:
+                    if t in lfields:
+                        raise ConfigError(f"{k}: {t!r} cannot be swept in one program: "
+                                          f"{STRUCTURAL_HINT}; sweepable: {', '.join(sw)}")
+                    raise ConfigError(f"{k}: unknown sweep field of algo={entry.name}"
+                                      f"{_suggest(name, sw)}; sweepable: {', '.join(sw)}")
+            sweep[name] = parse_list(k, raw, lfields[targets[0]][0])
+    return algo_over, sweep
+
+
+def _same(a, b) -> bool:
+    """Equal as config values (ints vs floats and lists vs tuples compare equal)."""
+    if isinstance(a, list | tuple) and isinstance(b, list | tuple):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    return a == b
+
+
+def _check_resume_keys(kv: dict, top: dict, base: TrainConfig) -> None:
+    """Keys that may not change on resume must repeat the saved value."""
+    entry = _entry(base.algo)
+    algo_over, sweep = _parse_learner_keys(
+        {k: v for k, v in kv.items() if k.startswith(("algo.", "sweep."))}, entry)
+    saved_l = base.learner_config()
+    saved_sweep = dict(base.sweep)
+    only = ", ".join(RESUME_OVERRIDABLE)
+    for k in kv:
+        if k in RESUME_OVERRIDABLE or k == "resume":
+            continue
+        if k.startswith("algo."):
+            for t in aliases(entry.config_cls).get(k[5:], (k[5:],)):
+                if not _same(algo_over[t], getattr(saved_l, t)):
+                    raise ConfigError(f"{k}: cannot be changed when resuming (the run has "
+                                      f"{getattr(saved_l, t)!r}); only {only} can")
+        elif k.startswith("sweep."):
+            if not _same(sweep[k[6:]], saved_sweep.get(k[6:])):
+                raise ConfigError(f"{k}: cannot be changed when resuming (the run has "
+                                  f"{list(saved_sweep.get(k[6:], ()))!r}); only {only} can")
+        elif k == "out":
+            if os.path.normpath(top[k]) != os.path.normpath(base.out_dir):
+                raise ConfigError(f"out={top[k]!r}: the run resumed lives in "
+                                  f"{base.out_dir!r}; drop out= or give that directory")
+        elif not _same(top[k], getattr(base, k)):
+            raise ConfigError(f"{k}: cannot be changed when resuming (the run has "
+                              f"{getattr(base, k)!r}); only {only} can")
+
+
+def parse_args(argv: list[str], base: TrainConfig | None = None) -> TrainConfig:
+    """Parse `key=value` arguments into a validated TrainConfig (no JAX work is done).
+
+    With `base` (the config of a run being resumed) only `RESUME_OVERRIDABLE` keys may change;
+    other keys must repeat the saved values.
+    """
+    kv = _split(argv)
+    hints = typing.get_type_hints(TrainConfig)
+    top: dict[str, Any] = {}
+    for k, raw in kv.items():
+        if k.startswith(("algo.", "sweep.")):
+            continue
+        if k in TOP_FIELDS:
+            top[k] = parse_value(k, raw, hints[k])
+        else:
+            opts = list(TOP_FIELDS) + ["algo.<field>", "sweep.<field>"]
+            raise ConfigError(f"unknown key {k!r}{_suggest(k, TOP_FIELDS)}; accepted: "
+                              + ", ".join(opts))
+    if base is not None:
+        _check_resume_keys(kv, top, base)
+        keep = {k: v for k, v in top.items() if k in RESUME_OVERRIDABLE}
+        cfg = dataclasses.replace(base, **keep)
+    else:
+        entry = _entry(top.get("algo", TrainConfig.algo))
+        algo_over, sweep = _parse_learner_keys(kv, entry)
+        top["algo_overrides"] = tuple(sorted(algo_over.items()))
+        top["sweep"] = tuple(sweep.items())
+        cfg = TrainConfig(**top)
+    validate(cfg)
+    return cfg
+
+
+def validate(cfg: TrainConfig) -> None:
+    """Check every value that can be checked without compiling; raise ConfigError."""
+    if cfg.env not in TASKS:
+        raise ConfigError(f"env={cfg.env!r}: unknown env{_suggest(cfg.env, TASKS)}; "
+                          f"accepted: {', '.join(TASKS)}")
+    _entry(cfg.algo)
+    positive = ("seeds", "n_envs", "steps_per_update", "num_updates", "chunk_episodes",
+                "ckpt_every", "keep_checkpoints")
+    for name in positive:
+        if getattr(cfg, name) < 1:
+            raise ConfigError(f"{name}={getattr(cfg, name)}: must be >= 1")
+    for name in ("episodes", "episode_length", "buffer_capacity"):
+        if getattr(cfg, name) < 0:
+            raise ConfigError(f"{name}={getattr(cfg, name)}: must be >= 1 (or 0 for the preset)")
+    if cfg.seed < 0:
+        raise ConfigError(f"seed={cfg.seed}: must be >= 0")
+    if not 0.0 < cfg.max_memory_fraction <= 1.0:
+        raise ConfigError(f"max_memory_fraction={cfg.max_memory_fraction}: must be in (0, 1]")
+    lcfg = cfg.learner_config()
+    bs = int(lcfg.batch_size)
+    if cfg.capacity < bs:
+        raise ConfigError(
+            f"buffer_capacity: the effective capacity {cfg.capacity} (requested or capped at "
+            f"the run's {cfg.num_iterations * cfg.T * cfg.n_envs} transitions) is below "
+            f"algo.batch_size={bs}, so no update would ever run; raise episodes or capacity")
+    for name, vals in cfg.sweep:
+        for v in vals:
+            try:
+                dataclasses.replace(lcfg, **{f: v for f in cfg.field_aliases.get(name, (name,))})
+            except (TypeError, ValueError) as e:
+                raise ConfigError(f"sweep.{name}={v!r}: {_one_line(e)}") from None
+
+
+# ------------------------------------------------------------------------------- help
+def help_text() -> str:
+    lines = ["usage: python -m c2e_jax.train [key=value ...]", "",
+             "Trainer fields (key=value):"]
+    default = TrainConfig()
+    for name, f in TOP_FIELDS.items():
+        lines.append(f"  {name:<30} = {getattr(default, name)!r:<14} {f.metadata['help']}")
+    lines += ["", "Algorithms (algo=NAME; each preset's overrides of its learner's defaults):"]
+    reg = algos.registry()
+    for name, entry in reg.items():
+        over = json.dumps(dict(entry.overrides)) if entry.overrides else "{}"
+        lines.append(f"  {name:<16} [{entry.learner.name}] {entry.help}  {over}")
+    for learner in algos.learners():
+        users = ", ".join(n for n, e in reg.items() if e.learner is learner)
+        alias = aliases(learner.config_cls)
+        note = "".join(f"; algo.{a} sets {' and '.join(ts)}" for a, ts in alias.items())
+        lines += ["", f"Fields of the {learner.name} learner (algo={users}; "
+                  f"algo.<field>=value{note}):"]
+        for fname, (tp, dflt, h) in learner_fields(learner.config_cls).items():
+            lines.append(f"  {'algo.' + fname:<30} = {dflt!r:<14} {h or _describe(tp)}")
+        lines.append(f"  sweepable (sweep.<field>=[v1,v2,...], grid x seeds in one program): "
+                     f"{', '.join(learner.sweepable_fields)}")
+    lines += ["", f"Sweeps: {STRUCTURAL_HINT}.", "", "Tasks (env=):"]
+    for name, t in TASKS.items():
+        lines.append(f"  {name:<12} {json.dumps(t)}")
+    return "\n".join(lines)

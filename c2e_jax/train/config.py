@@ -1,0 +1,159 @@
+"""Trainer configuration: the task presets and `TrainConfig` (what ``key=value`` sets).
+
+Task presets follow the paper and MAAC (spec §5.1): episode lengths 25 / 25 / 100, 12
+parallel envs, 4 updates of batch 1024 per 100 transitions. The replay capacity defaults to
+MAAC's 1e6 joint transitions except on Co-TC, whose transitions are ~5.6 kB each (see
+`docs/training.md` and `docs/decisions.md`).
+
+Algorithm presets live in the registry (`c2e_jax.algos`): ``algo=NAME`` picks a learner and
+its preset overrides, ``algo.<field>=v`` sets any field of that learner's config class.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+
+from c2e_jax import algos
+
+TASKS: dict[str, dict] = {
+    "co_comm": {"episode_length": 25, "episodes": 10_000, "buffer_capacity": 1_000_000},
+    "rover_tower": {"episode_length": 25, "episodes": 50_000, "buffer_capacity": 1_000_000},
+    "co_tc": {"episode_length": 100, "episodes": 50_000, "buffer_capacity": 250_000},
+}
+
+
+def task_names() -> tuple[str, ...]:
+    return tuple(TASKS)
+
+
+def aliases(config_cls) -> dict[str, tuple[str, ...]]:
+    """Short names that set several fields of a learner config (e.g. C2E's ``lr``)."""
+    return dict(getattr(config_cls, "ALIASES", {}))
+
+
+class ConfigError(ValueError):
+    """A bad command-line key or value (one-line message)."""
+
+
+def _f(default, help_: str, **kw):
+    return dataclasses.field(default=default, metadata={"help": help_, **kw})
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """Trainer-level configuration (the learner's own fields live in `algo_overrides`)."""
+
+    env: str = _f("co_comm", "task: " + " | ".join(task_names()))
+    algo: str = _f("c2e", "algorithm (registry name, see the list below)")
+    seeds: int = _f(1, "number of independent seeds trained in parallel (vmapped)")
+    seed: int = _f(0, "first seed; the seeds are seed, seed+1, ..., seed+seeds-1")
+    episodes: int = _f(0, "training episodes per seed, counted as MAAC does (0 = task preset)")
+    out: str = _f("", "run directory (default runs/<env>_<algo>)")
+    resume: str = _f("", "continue the run in this directory from its latest checkpoint")
+    resume_step: int = _f(-1, "with resume: the checkpoint (iteration) to use; -1 = latest")
+    n_envs: int = _f(12, "parallel environments per seed (MAAC: 12)")
+    episode_length: int = _f(0, "steps per episode (0 = task preset: 25 / 25 / 100)")
+    buffer_capacity: int = _f(
+        0, "replay capacity in joint transitions per seed (0 = task preset; capped at the "
+        "number of transitions the run makes)")
+    steps_per_update: int = _f(100, "transitions between update cycles (MAAC: 100)")
+    num_updates: int = _f(4, "gradient updates per cycle (MAAC: 4)")
+    chunk_episodes: int = _f(120, "episodes per compiled chunk between logs/checkpoints")
+    ckpt_every: int = _f(10, "write a checkpoint every this many chunks (and at the end)")
+    keep_checkpoints: int = _f(3, "how many of the latest checkpoints are kept")
+    progress: bool = _f(True, "draw the progress bar on stderr")
+    max_memory_fraction: float = _f(
+        0.8, "refuse to start when the replay buffers need more than this fraction of RAM")
+    algo_overrides: tuple = _f((), "internal: algo.<field> overrides", hidden=True)
+    sweep: tuple = _f((), "internal: sweep.<field> grids", hidden=True)
+
+    # ----------------------------------------------------------------- derived values
+    @property
+    def task(self) -> dict:
+        return TASKS[self.env]
+
+    @property
+    def out_dir(self) -> str:
+        return self.out or f"runs/{self.env}_{self.algo}"
+
+    @property
+    def T(self) -> int:
+        return self.episode_length or self.task["episode_length"]
+
+    @property
+    def total_episodes(self) -> int:
+        return self.episodes or self.task["episodes"]
+
+    @property
+    def num_iterations(self) -> int:
+        """Outer iterations (each plays n_envs episodes); MAAC's loop rounds up."""
+        return -(-self.total_episodes // self.n_envs)
+
+    @property
+    def capacity(self) -> int:
+        """Effective replay capacity: preset/requested, capped at the run's transitions."""
+        cap = self.buffer_capacity or self.task["buffer_capacity"]
+        return int(min(cap, self.num_iterations * self.T * self.n_envs))
+
+    @property
+    def sweep_points(self) -> list[dict]:
+        """The grid of sweep points (list of {field: value}); [{}] without a sweep."""
+        if not self.sweep:
+            return [{}]
+        names = [k for k, _ in self.sweep]
+        points = []
+        for vals in itertools.product(*[v for _, v in self.sweep]):
+            point = {}
+            for name, v in zip(names, vals, strict=True):
+                for field in self.field_aliases.get(name, (name,)):  # C2E: sweep.lr = both
+                    point[field] = v
+            points.append(point)
+        return points
+
+    @property
+    def num_runs(self) -> int:
+        return len(self.sweep_points) * self.seeds
+
+    @property
+    def algo_entry(self) -> algos.Algo:
+        """The registry entry of ``algo`` (ConfigError naming the accepted ones)."""
+        try:
+            return algos.get(self.algo)
+        except ValueError as e:
+            raise ConfigError(f"algo={self.algo!r}: {_one_line(e)}") from None
+
+    @property
+    def learner(self) -> algos.Learner:
+        return self.algo_entry.learner
+
+    @property
+    def field_aliases(self) -> dict[str, tuple[str, ...]]:
+        return aliases(self.learner.config_cls)
+
+    def learner_config(self):
+        """The learner's config: the algo preset, then the ``algo.*`` overrides."""
+        try:
+            return self.algo_entry.config(**dict(self.algo_overrides))
+        except (TypeError, ValueError) as e:
+            raise ConfigError(f"algo: {_one_line(e)}") from None
+
+    def to_dict(self) -> dict:
+        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        d["algo_overrides"] = dict(self.algo_overrides)
+        d["sweep"] = {k: list(v) for k, v in self.sweep}
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> TrainConfig:
+        d = dict(d)
+        d["algo_overrides"] = tuple(sorted(d.get("algo_overrides", {}).items()))
+        d["algo_overrides"] = tuple((k, tuple(v) if isinstance(v, list) else v)
+                                    for k, v in d["algo_overrides"])
+        d["sweep"] = tuple((k, tuple(v)) for k, v in d.get("sweep", {}).items())
+        names = {f.name for f in dataclasses.fields(cls)}
+        return cls(**{k: v for k, v in d.items() if k in names})
+
+
+def _one_line(e: BaseException) -> str:
+    return " ".join(str(e).split())
