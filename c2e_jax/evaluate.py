@@ -55,7 +55,10 @@ def load_run(run_dir: str, step: int = -1):
     from c2e_jax.train import load_run_config
     from c2e_jax.train.trainer import make_train
 
-    cfg = load_run_config(run_dir, "run")
+    cfg = load_run_config(run_dir, "run", pin_capacity=True)
+    cap = ck.saved_capacity(run_dir, step)  # the capacity of that checkpoint's program
+    if cap is not None:
+        cfg = dataclasses.replace(cfg, buffer_capacity=cap)
     tr = make_train(cfg)
     fp = ck.fingerprint(cfg.to_dict(), json.loads(json.dumps(dataclasses.asdict(tr.lcfg))),
                         tr.spec)

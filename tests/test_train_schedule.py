@@ -131,8 +131,7 @@ def test_ctrl_c_writes_checkpoint_and_same_command_resumes(tmp_path, monkeypatch
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
     # the same command again continues the run; a different one is refused
     cfg2, resume2 = train_mod.resolve(argv)
-    assert resume2 and cfg2 == dataclasses.replace(cfg, resume=str(tmp_path),
-                                                   buffer_capacity=cfg.capacity)
+    assert resume2 and cfg2 == dataclasses.replace(cfg, resume=str(tmp_path))
     s2 = train_mod.train(cfg2, resume=True, learner=train_fakes.LEARNER, quiet=True)
     assert not s2["interrupted"] and s2["episodes_done"] == 48
     assert ck.steps(str(tmp_path)) == [1, 4]

@@ -3,8 +3,10 @@
 Layout: ``<run>/checkpoints/<iteration>/{state,meta}``. ``state`` is the whole `TrainState`
 (learner parameters, optimiser states, replay buffers, RNG keys, counters) of all runs;
 ``meta`` holds the config fingerprint, the metric rows logged so far and the wall time.
-Saves are synchronous and atomic (orbax writes a temporary directory and renames it when
-complete); the newest ``keep`` checkpoints are kept.
+Saves are synchronous and atomic: orbax writes ``<iteration>.orbax-checkpoint-tmp-*`` and
+renames it to ``<iteration>`` only when complete, so a process killed mid-write leaves a
+temporary directory that is never listed (`steps`) nor restored, and that the next writing
+manager removes. The newest ``keep`` checkpoints are kept.
 
 Errors raise `CheckpointError` with one line naming the directory and what to do; a failed
 restore never deletes or rewrites any checkpoint.
@@ -28,9 +30,11 @@ def ckpt_dir(run_dir: str) -> str:
 
 
 def manager(run_dir: str, keep: int = 3, read_only: bool = False) -> ocp.CheckpointManager:
+    """orbax manager of ``run_dir/checkpoints``; a writing one deletes the temporary
+    directories of interrupted saves (partial checkpoints) when it starts."""
     opts = ocp.CheckpointManagerOptions(
         max_to_keep=keep, create=not read_only, enable_async_checkpointing=False,
-        read_only=read_only, cleanup_tmp_directories=False)
+        read_only=read_only, cleanup_tmp_directories=not read_only)
     return ocp.CheckpointManager(ckpt_dir(run_dir), options=opts, item_names=("state", "meta"))
 
 
@@ -52,10 +56,33 @@ def save(mngr: ocp.CheckpointManager, step: int, state, meta: dict) -> None:
 
 
 def steps(run_dir: str) -> list[int]:
+    """Iterations of the complete checkpoints (orbax's temporary directories are excluded)."""
     d = ckpt_dir(run_dir)
     if not os.path.isdir(d):
         return []
     return sorted(int(n) for n in os.listdir(d) if n.isdigit())
+
+
+def saved_capacity(run_dir: str, step: int | None = None) -> int | None:
+    """Replay capacity of the checkpoint ``step`` (default latest): from its metadata, or for
+    checkpoints written before that field existed from ``config.json``; None if unknown."""
+    available = steps(run_dir)
+    if not available:
+        return None
+    step = available[-1] if step is None or step < 0 else step
+    meta_path = os.path.join(ckpt_dir(run_dir), str(step), "meta", "metadata")
+    try:
+        with open(meta_path) as f:
+            cap = json.load(f).get("capacity")
+        if cap is not None:
+            return int(cap)
+    except (OSError, ValueError, AttributeError):
+        pass
+    try:
+        with open(os.path.join(run_dir, "config.json")) as f:
+            return int(json.load(f)["resolved"]["capacity"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
 
 
 def restore(run_dir: str, abstract_state, expect_fp: dict, step: int | None = None):

@@ -6,8 +6,9 @@ checkpoints. Nothing inside a chunk returns to Python. At the end (or on Ctrl-C)
 `summary.json` and `curves.png`. See docs/training.md.
 
 Programmatic use: ``train(cfg)`` with a `TrainConfig` from `c2e_jax.train.cli.parse_args`.
-Exit codes of `main`: 0 done, 2 bad arguments / checkpoint, 130 interrupted (checkpoint
-written; continue with ``resume=DIR``).
+Exit codes of `main`: 0 done, 2 bad arguments / checkpoint, 3 a run went non-finite (NaN or
+inf; the last good checkpoint is kept), 130 interrupted (checkpoint written; continue with
+``resume=DIR``).
 """
 
 from __future__ import annotations
@@ -121,12 +122,80 @@ def write_config(path: str, cfg: TrainConfig, lcfg, env, mem: dict) -> None:
     })
 
 
+class DivergedError(RuntimeError):
+    """A loss, reward or parameter became NaN or inf (one-line message; exit status 3)."""
+
+
+def _describe_run(r: int, seeds: list[int], points: list[dict], R: int) -> str:
+    p = r // (R // len(points))
+    point = ", ".join(f"{k}={v}" for k, v in points[p].items())
+    return f"seed {seeds[r]}, sweep point {p}" + (f" ({point})" if point else "")
+
+
+def _divergence_message(logs: dict, first_iteration: int, cfg: TrainConfig, seeds, points,
+                        metric_names, last_good: list[int]) -> str | None:
+    """None if every run of the chunk stayed finite, else the one-line error."""
+    import numpy as np
+
+    finite = np.asarray(logs["finite"])                      # [I, R]
+    state_ok = np.asarray(logs["state_finite"])              # [R]
+    if finite.all() and state_ok.all():
+        return None
+    I, R = finite.shape
+    if not finite.all():
+        i, r = (int(v[0]) for v in np.nonzero(~finite))
+        m = np.asarray(logs["metrics"])[i, r]
+        bad = [n for n, v in zip(metric_names, m, strict=True) if not np.isfinite(v)]
+        if not np.isfinite(np.asarray(logs["agent_reward"])[i, r]).all():
+            bad.append("reward")
+        what = ", ".join(bad) or "a loss"
+    else:
+        i, r = I - 1, int(np.nonzero(~state_ok)[0][0])
+        what = "the learner parameters"
+    it = first_iteration + i + 1
+    ck_txt = (f"the last good checkpoint is iteration {last_good[-1]} (episode "
+              f"{last_good[-1] * cfg.n_envs}; resume={cfg.out_dir} continues from it)"
+              if last_good else "no checkpoint had been written yet")
+    return (f"non-finite values ({what}) in run {r} ({_describe_run(r, seeds, points, R)}) "
+            f"at iteration {it} (episode {it * cfg.n_envs}); training stopped, {ck_txt}; "
+            "lower the learning rates or check the rewards")
+
+
+def _restore(cfg: TrainConfig, tr, fp: dict, env, learner):
+    """(state, meta, step) of the checkpoint to resume, grown to ``cfg.capacity`` when the
+    run is extended (exact only while the buffer never wrapped; refused otherwise)."""
+    import jax
+
+    from c2e_jax.train import checkpoint as ck
+    from c2e_jax.train.trainer import RunState, TrainState, make_train
+
+    saved_cap = ck.saved_capacity(cfg.out_dir, cfg.resume_step)
+    if saved_cap is None or saved_cap == cfg.capacity:
+        return ck.restore(cfg.out_dir, jax.eval_shape(tr.init), fp, cfg.resume_step)
+    old = make_train(dataclasses.replace(cfg, buffer_capacity=saved_cap), env=env,
+                     learner=learner)
+    state, meta, step = ck.restore(cfg.out_dir, jax.eval_shape(old.init), fp, cfg.resume_step)
+    t = int(state.t)
+    if cfg.capacity < saved_cap or t > saved_cap:
+        why = ("it would shrink the replay buffer" if cfg.capacity < saved_cap else
+               f"its replay buffer ({saved_cap} slots) already wrapped after {t} transitions, "
+               "so an uninterrupted run of this length would hold transitions this one "
+               "overwrote")
+        raise ConfigError(f"episodes={cfg.total_episodes}: the run cannot be extended exactly "
+                          f"to a replay capacity of {cfg.capacity}: {why}")
+    buf = jax.vmap(lambda b: replay.grow(b, cfg.capacity, t))(state.runs.buffer)
+    runs = RunState(learner=state.runs.learner, buffer=buf, key=state.runs.key)
+    return TrainState(runs=runs, t=state.t, iteration=state.iteration,
+                      updates=state.updates), meta, step
+
+
 def train(cfg: TrainConfig, resume: bool = False, env=None, learner=None,
           max_chunks: int | None = None, quiet: bool = False) -> dict:
     """Run (or resume) the training described by `cfg`; returns summary.json's content.
 
     `max_chunks` stops after that many chunks of this call (with a checkpoint), as a
-    Ctrl-C would; used by the resume tests.
+    Ctrl-C would; used by the resume tests. Raises `DivergedError` (after writing
+    summary.json, without a checkpoint of the bad state) when a run goes non-finite.
     """
     import jax
 
@@ -143,7 +212,6 @@ def train(cfg: TrainConfig, resume: bool = False, env=None, learner=None,
         f"E={cfg.n_envs} -> {out}")
     log(f"[train] replay: {mem['bytes_per_transition']} B/transition x {mem['capacity']} "
         f"capacity x {mem['runs']} runs = {_gib(mem['total_bytes'])}")
-    write_config(os.path.join(out, "config.json"), cfg, tr.lcfg, tr.env, mem)
 
     fp = ck.fingerprint(cfg.to_dict(), json.loads(json.dumps(dataclasses.asdict(tr.lcfg))),
                         tr.spec)
@@ -155,18 +223,16 @@ def train(cfg: TrainConfig, resume: bool = False, env=None, learner=None,
     csv_path = os.path.join(out, "metrics.csv")
 
     if resume:
-        abstract = jax.eval_shape(tr.init)
-        state, meta, step = ck.restore(out, abstract, fp, cfg.resume_step)
+        state, meta, step = _restore(cfg, tr, fp, env, learner)
         rows = _none_to_nan(meta["rows"])
         wall0 = float(meta["wall_s"])
-        outputs.write_csv(csv_path, rows, cols)
         log(f"[train] resumed from checkpoint {step} (episode {step * cfg.n_envs})")
     else:
         state = tr.init()
         rows, wall0 = [], 0.0
-        if os.path.exists(csv_path):
-            os.remove(csv_path)
-        outputs.write_csv(csv_path, [], cols)
+    # only now (the checkpoint, if any, was readable) are the run's files rewritten
+    write_config(os.path.join(out, "config.json"), cfg, tr.lcfg, tr.env, mem)
+    outputs.write_csv(csv_path, rows, cols)
     mngr = ck.manager(out, keep=cfg.keep_checkpoints)
 
     it = int(state.iteration)
@@ -194,19 +260,25 @@ def train(cfg: TrainConfig, resume: bool = False, env=None, learner=None,
 
     def save(state):
         meta = {"fingerprint": fp, "rows": _nan_to_none(rows), "wall_s": wall,
-                "iteration": int(state.iteration), "episode": int(state.iteration) * cfg.n_envs}
+                "iteration": int(state.iteration), "episode": int(state.iteration) * cfg.n_envs,
+                "capacity": cfg.capacity}
         ck.save(mngr, int(state.iteration), state, meta)
 
     t_start = time.time()
     wall = wall0
     chunks = 0
     interrupted = False
+    diverged = None
     try:
         while it < n_iters:
             n = min(chunk_iters, n_iters - it)
             state, logs = tr.run_chunk(state, n)
             logs = jax.device_get(logs)
             wall = wall0 + time.time() - t_start
+            diverged = _divergence_message(logs, it, cfg, seeds, points, metric_names,
+                                           ck.steps(out))
+            if diverged:
+                break
             new = outputs.chunk_rows(logs, first_iteration=it, n_envs=cfg.n_envs, seeds=seeds,
                                      points=points, agent_names=agent_names,
                                      metric_names=metric_names, wall_s=wall)
@@ -232,15 +304,18 @@ def train(cfg: TrainConfig, resume: bool = False, env=None, learner=None,
     summary = outputs.summarize(rows, seeds, points)
     summary.update({"env": cfg.env, "algo": cfg.algo, "episodes_done": it * cfg.n_envs,
                     "episodes_planned": n_iters * cfg.n_envs, "wall_s": wall,
-                    "interrupted": interrupted})
+                    "interrupted": interrupted or bool(diverged), "diverged": diverged})
     outputs.write_json(os.path.join(out, "summary.json"), summary)
-    groups = {}
-    for p, point in enumerate(points):
-        label = cfg.algo + ("" if not point else " " + ",".join(f"{k}={v}"
-                                                                for k, v in point.items()))
-        groups[label] = [outputs.curve(rows, s, p) for s in dict.fromkeys(seeds)]
-    outputs.plot_curves(os.path.join(out, "curves.png"), groups,
-                        title=f"{cfg.env}: reward per step, mean ± std over seeds")
+    if rows:
+        groups = {}
+        for p, point in enumerate(points):
+            label = cfg.algo + ("" if not point else " " + ",".join(f"{k}={v}"
+                                                                    for k, v in point.items()))
+            groups[label] = [outputs.curve(rows, s, p) for s in dict.fromkeys(seeds)]
+        outputs.plot_curves(os.path.join(out, "curves.png"), groups,
+                            title=f"{cfg.env}: reward per step, mean ± std over seeds")
+    if diverged:
+        raise DivergedError(diverged)
     if interrupted:
         log(f"[train] stopped at episode {it * cfg.n_envs}; checkpoint written; continue with "
             f"python -m c2e_jax.train resume={out}")
@@ -266,17 +341,25 @@ def _program_fields(cfg: TrainConfig) -> dict:
     return d
 
 
-def load_run_config(run_dir: str, key: str) -> TrainConfig:
-    """The TrainConfig saved in ``run_dir/config.json`` (``out`` pointing at ``run_dir``, the
-    resolved replay capacity); ``key`` names the CLI key in the error message."""
+def load_run_config(run_dir: str, key: str, pin_capacity: bool = False) -> TrainConfig:
+    """The TrainConfig saved in ``run_dir/config.json`` with ``out`` pointing at ``run_dir``;
+    ``key`` names the CLI key in the error message. With ``pin_capacity`` the replay capacity
+    is the saved run's resolved one (to rebuild exactly its program, e.g. for evaluation);
+    otherwise it is recomputed from the requested capacity, so that resuming with more
+    episodes grows the buffer as an uninterrupted longer run would have sized it."""
     path = os.path.join(run_dir, "config.json")
     if not os.path.exists(path):
         raise ConfigError(f"{key}={run_dir!r}: no config.json there (not a run dir)")
-    with open(path) as f:
-        saved = json.load(f)
-    cfg = TrainConfig.from_dict(saved["train"])
-    return dataclasses.replace(cfg, out=run_dir,
-                               buffer_capacity=int(saved["resolved"]["capacity"]))
+    try:
+        with open(path) as f:
+            saved = json.load(f)
+        cfg = TrainConfig.from_dict(saved["train"])
+        capacity = int(saved["resolved"]["capacity"])
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise ConfigError(f"{key}={run_dir!r}: {path} is unreadable or not a c2e_jax run "
+                          f"config ({type(e).__name__}: {e})") from None
+    cfg = dataclasses.replace(cfg, out=run_dir)
+    return dataclasses.replace(cfg, buffer_capacity=capacity) if pin_capacity else cfg
 
 
 def resolve(argv: list[str]) -> tuple[TrainConfig, bool]:
@@ -324,6 +407,9 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, CheckpointError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    except DivergedError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 3
     return 130 if summary.get("interrupted") else 0
 
 

@@ -80,25 +80,69 @@ class RewardStats:
     team_std: jax.Array
 
 
+STATS_BLOCK = 2048  # rows per block of the reward-statistics fold
+
+
+def _filled_sum(x: jax.Array, size: jax.Array, fn) -> jax.Array:
+    """sum over the filled rows ``r < size`` of ``fn(x[r])``, x [C, ...] -> [...].
+
+    Folds over fixed blocks of `STATS_BLOCK` rows, in order, stopping after the last filled
+    block, so the result does not depend on the capacity C (empty rows are never read): a
+    buffer grown on resume (`grow`) gives bitwise the sums of one that was that big from the
+    start.
+    """
+    C = x.shape[0]
+    n_blocks = (size + STATS_BLOCK - 1) // STATS_BLOCK
+    rows = jnp.arange(STATS_BLOCK)
+
+    def body(i, acc):
+        idx = i * STATS_BLOCK + rows
+        block = fn(x[jnp.minimum(idx, C - 1)])
+        valid = (idx < size).reshape((-1,) + (1,) * (block.ndim - 1))
+        return acc + jnp.sum(jnp.where(valid, block, 0.0), axis=0)
+
+    zero = jnp.zeros(jax.eval_shape(fn, x[:1]).shape[1:], jnp.float32)
+    return jax.lax.fori_loop(0, n_blocks, body, zero)
+
+
 def reward_stats(buf: ReplayBuffer) -> RewardStats:
     """Mean and population std (ddof 0) of every filled reward, per agent and of the team sum.
 
-    Two-pass over the whole static buffer with a fill mask (spec §5.3: MAAC standardises
-    with the statistics of every filled entry; baselines §1.4: the team-reward methods use
-    the statistics of r_tot itself). No epsilon is added here.
+    Two passes over the filled part (spec §5.3: MAAC standardises with the statistics of every
+    filled entry; baselines §1.4: the team-reward methods use the statistics of r_tot itself).
+    No epsilon is added here. The sums are independent of the capacity (`_filled_sum`).
     """
-    fill = jnp.arange(buf.capacity) < buf.size                           # [C]
     n = jnp.maximum(buf.size, 1).astype(jnp.float32)
 
-    def stats(x):  # x [C, ...] -> mean, std over the filled rows
-        m = fill.reshape((-1,) + (1,) * (x.ndim - 1))
-        mean = jnp.sum(jnp.where(m, x, 0.0), axis=0) / n
-        var = jnp.sum(jnp.where(m, (x - mean) ** 2, 0.0), axis=0) / n
-        return mean, jnp.sqrt(var)
+    def both(r):  # [b, N] -> [b, N + 1]: per-agent rewards and the team reward
+        return jnp.concatenate([r, jnp.sum(r, axis=-1, keepdims=True)], axis=-1)
 
-    mean, std = stats(buf.rewards)
-    team_mean, team_std = stats(jnp.sum(buf.rewards, axis=-1))
-    return RewardStats(mean=mean, std=std, team_mean=team_mean, team_std=team_std)
+    mean = _filled_sum(buf.rewards, buf.size, both) / n
+    var = _filled_sum(buf.rewards, buf.size, lambda r: jnp.square(both(r) - mean)) / n
+    std = jnp.sqrt(var)
+    return RewardStats(mean=mean[:-1], std=std[:-1], team_mean=mean[-1], team_std=std[-1])
+
+
+def grow(buf: ReplayBuffer, capacity: int, transitions_written) -> ReplayBuffer:
+    """The same buffer in a larger static capacity (used when a run is extended on resume).
+
+    Exact only if the buffer never wrapped (``transitions_written <= buf.capacity``): then its
+    rows 0..size-1 are the transitions in order, and a buffer of ``capacity`` that had been
+    filled with them holds the same rows with ``ptr = size``. The caller checks that condition
+    (`c2e_jax.train.driver`); here it is asserted on concrete values.
+    """
+    old = buf.capacity
+    if capacity < old:
+        raise ValueError(f"replay.grow: capacity {capacity} < current {old}")
+    if int(transitions_written) > old:
+        raise ValueError(f"replay.grow: the buffer wrapped ({int(transitions_written)} "
+                         f"transitions into {old} slots); growing it would not be exact")
+
+    def pad(x):
+        return jnp.concatenate([x, jnp.zeros((capacity - old,) + x.shape[1:], x.dtype)])
+
+    return buf.replace(obs=pad(buf.obs), actions=pad(buf.actions), rewards=pad(buf.rewards),
+                       next_obs=pad(buf.next_obs), ptr=jnp.array(buf.size, jnp.int32, copy=True))
 
 
 def sample(buf: ReplayBuffer, key: jax.Array, batch_size: int,

@@ -1,0 +1,169 @@
+"""Resume beyond the happy path: extending a run, repeated keys on resume, `kill -9` during a
+chunk and during a checkpoint write, and the non-finite guard.
+
+The kill and extension tests use the tiny contract learner of `train_fakes` (what they check
+is the driver, the replay buffer and the checkpoints); the non-finite test uses the real
+C2E learner with ``algo.lr=1e30``. Resumed and uninterrupted runs are the same compiled
+program, so they are compared bitwise, every leaf of the final `TrainState`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import train_fakes
+import trainer_checks
+
+from c2e_jax.train import checkpoint as ck
+from c2e_jax.train import driver
+from c2e_jax.train.cli import parse_args
+from c2e_jax.train.config import ConfigError
+
+FAKE = train_fakes.LEARNER
+CHILD = os.path.join(os.path.dirname(__file__), "kill_child.py")
+
+
+def _final(cfg):
+    return trainer_checks.restore_final(cfg, FAKE)[0]
+
+
+# --------------------------------------------------------------------------- extension
+
+
+@pytest.fixture(scope="module")
+def extended(tmp_path_factory):
+    """(uninterrupted 240-episode run, 120-episode run extended to 240) on Co-Comm, 2 seeds."""
+    tmp = tmp_path_factory.mktemp("extend")
+    base = ["env=co_comm", "seeds=2", "chunk_episodes=60", "algo.batch_size=256",
+            "progress=false"]
+    full = parse_args([*base, "episodes=240", f"out={tmp / 'full'}"])
+    driver.train(full, learner=FAKE, quiet=True)
+    short = parse_args([*base, "episodes=120", f"out={tmp / 'ext'}"])
+    driver.train(short, learner=FAKE, quiet=True)
+    assert short.capacity == 120 * 25 and full.capacity == 240 * 25
+    return base, full, short
+
+
+def test_extending_a_run_equals_an_uninterrupted_longer_run(extended):
+    base, full, short = extended
+    cfg, resume = driver.resolve([f"resume={short.out_dir}", "episodes=240"])
+    assert resume and cfg.capacity == full.capacity  # the buffer grows to 6,000 slots
+    driver.train(cfg, resume=True, learner=FAKE, quiet=True)
+    s_full, s_ext = _final(full), _final(cfg)
+    bad = trainer_checks.unequal_leaves(s_full, s_ext)
+    assert not bad, bad[:5]
+    rows_full = trainer_checks.csv_rows(os.path.join(full.out_dir, "metrics.csv"))
+    rows_ext = trainer_checks.csv_rows(os.path.join(cfg.out_dir, "metrics.csv"))
+    assert len(rows_full) == 2 * 20 and rows_full == rows_ext
+
+
+def test_resume_accepts_repeated_values_and_refuses_changes(extended):
+    base, full, _ = extended
+    d = full.out_dir
+    # the original command with resume= added (same values) is accepted
+    cfg = parse_args([f"resume={d}", *base, "episodes=240", f"out={d}"],
+                     base=dataclasses.replace(driver.load_run_config(d, "resume"), resume=d))
+    assert cfg.seeds == 2 and cfg.total_episodes == 240
+    for bad, word in ((["env=rover_tower"], "env"), (["seeds=3"], "seeds"),
+                      (["algo.batch_size=128"], "algo.batch_size"),
+                      (["sweep.lr=[1e-3,5e-4]"], "sweep.lr"), ([f"out={d}x"], "out=")):
+        with pytest.raises(ConfigError, match=word) as e:
+            driver.resolve([f"resume={d}", *bad])
+        assert "\n" not in str(e.value)
+    # an algo field given with its (default) value is not a change either
+    driver.resolve([f"resume={d}", "algo.ensemble_size=5", "algo.lr=1e-3"])
+
+
+def test_extending_a_wrapped_buffer_is_refused(tmp_path):
+    base = ["env=co_comm", "chunk_episodes=60", "algo.batch_size=256", "progress=false",
+            "buffer_capacity=2000", f"out={tmp_path}"]
+    driver.train(parse_args([*base, "episodes=120"]), learner=FAKE, quiet=True)
+    # capacity 2000 < 3000 transitions: it wrapped, but the capacity stays 2000: exact
+    cfg, _ = driver.resolve([f"resume={tmp_path}", "episodes=180"])
+    assert cfg.capacity == 2000
+    # a run whose buffer wrapped at a smaller capacity than the extension asks for
+    cfg = dataclasses.replace(cfg, buffer_capacity=4000)
+    with pytest.raises(ConfigError, match="already wrapped") as e:
+        driver.train(cfg, resume=True, learner=FAKE, quiet=True)
+    assert "\n" not in str(e.value)
+    assert ck.steps(str(tmp_path)) == [10]  # nothing lost or rewritten
+
+
+# --------------------------------------------------------------------------- kill -9
+
+
+def _child(out, mode, resume=False):
+    cmd = [sys.executable, CHILD, str(out), mode] + (["resume"] if resume else [])
+    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
+    p = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=240)
+    return p.returncode, p.stderr
+
+
+def test_kill_during_a_chunk_and_during_a_checkpoint_write(tmp_path):
+    # chunks of 2 iterations (8 episodes), 12 iterations: checkpoints at 2, 4, ..., 12
+    out = tmp_path / "killed"
+    rc, err = _child(out, "chunk:3")                 # killed after chunk 3's rows, no ckpt 6
+    assert rc == -9, err[-2000:]
+    assert ck.steps(str(out)) == [2, 4]              # at most the last chunk is lost
+    rows = trainer_checks.csv_rows(out / "metrics.csv")
+    assert len(rows) == 2 * 6                        # the lost chunk's rows were on disk
+    rc, err = _child(out, "ckpt:2", resume=True)     # resumes at 4, dies writing ckpt 8
+    assert rc == -9, err[-2000:]
+    assert ck.steps(str(out)) == [2, 4, 6]           # the partial ckpt 8 is not listed
+    partial = [n for n in os.listdir(ck.ckpt_dir(str(out))) if not n.isdigit()]
+    assert partial and all(n.startswith("8.") for n in partial), partial
+    # resume here (not from the partial 8: from 6), then the uninterrupted run, in-process
+    cfg, resume = driver.resolve([f"resume={out}"])
+    assert resume
+    driver.train(cfg, resume=True, learner=FAKE, quiet=True)
+    assert ck.steps(str(out))[-1] == 12
+    assert not [n for n in os.listdir(ck.ckpt_dir(str(out))) if not n.isdigit()]
+    ref = parse_args([*_child_argv(), f"out={tmp_path / 'ref'}"])
+    driver.train(ref, learner=FAKE, quiet=True)
+    bad = trainer_checks.unequal_leaves(_final(ref), _final(cfg))
+    assert not bad, bad[:5]
+    assert trainer_checks.csv_rows(out / "metrics.csv") == trainer_checks.csv_rows(
+        tmp_path / "ref" / "metrics.csv")
+
+
+def _child_argv():
+    sys.path.insert(0, os.path.dirname(CHILD))
+    import kill_child
+
+    return list(kill_child.ARGV)
+
+
+# --------------------------------------------------------------------------- non-finite
+
+
+def test_nonfinite_run_stops_with_one_line_error_and_keeps_the_last_checkpoint(tmp_path,
+                                                                               capsys):
+    argv = ["env=co_comm", "episode_length=10", "n_envs=4", "chunk_episodes=8", "episodes=40",
+            "progress=false", "algo.actor_hidden=[16,16]", "algo.encoder_hidden=16",
+            "algo.critic_hidden=16", "algo.attention_heads=2", "algo.ensemble_size=2",
+            "algo.num_candidates=2", "algo.batch_size=64", "seeds=2", "ckpt_every=1",
+            "algo.lr=1e30", f"out={tmp_path}"]
+    rc = driver.main(argv)
+    err = [ln for ln in capsys.readouterr().err.strip().splitlines()
+           if not ln.startswith("[train]")]  # the progress log lines
+    assert rc == 3
+    assert len(err) == 1 and err[0].startswith("error: non-finite values"), err
+    # the first update cycle is at t = 100 (iteration 3, chunk 2): chunk 1's checkpoint stays
+    for word in ("seed 0", "sweep point 0", "iteration 3", "episode 12",
+                 "last good checkpoint is iteration 2"):
+        assert word in err[0], (word, err[0])
+    assert ck.steps(str(tmp_path)) == [2]
+    cfg = parse_args(argv)
+    state = trainer_checks.restore_final(cfg)[0]
+    assert int(state.iteration) == 2
+    import jax
+
+    assert all(np.isfinite(np.asarray(x)).all() for x in jax.tree.leaves(state)
+               if np.issubdtype(np.asarray(x).dtype, np.floating))
+    summary = __import__("json").load(open(tmp_path / "summary.json"))
+    assert summary["diverged"] == err[0].removeprefix("error: ")
