@@ -73,6 +73,14 @@ def update_flops(cfg: C2EConfig, spec: EnvSpec, batch: int) -> dict:
     return parts
 
 
+def xla_flops(compiled) -> float:
+    """FLOPs of a compiled program by XLA's own cost model (counts elementwise ops too)."""
+    ca = compiled.cost_analysis()
+    if isinstance(ca, list | tuple):
+        ca = ca[0]
+    return float(ca["flops"])
+
+
 def random_batch(key: jax.Array, spec: EnvSpec, b: int) -> Batch:
     """A random replay batch with the Batch layout (padded obs entries zero)."""
     ks = jax.random.split(key, 4)
@@ -113,6 +121,7 @@ def bench_one(task: str, k: int, reps: int, peak, log=print) -> dict:
     t0 = time.perf_counter()
     compiled = step.lower(state, batch, jax.random.key(2)).compile()
     compile_s = time.perf_counter() - t0
+    xla = xla_flops(compiled)
     holder = {"s": state}
 
     def run_update():
@@ -134,6 +143,7 @@ def bench_one(task: str, k: int, reps: int, peak, log=print) -> dict:
         "updates_per_s": 1.0 / best_up,
         "update_ms": 1e3 * best_up,
         "flops_per_update": float(flops),
+        "xla_flops": xla,
         "achieved_gflops": flops / best_up / 1e9,
         "peak_gflops": peak_fps / 1e9,
         "peak_fraction": (flops / best_up) / peak_fps,

@@ -34,8 +34,20 @@ def test_bonus_threshold_on_squared_distance(q, bonus):
     expect = -q + (10.0 if bonus else 0.0)
     np.testing.assert_allclose(r[4], expect, atol=1e-9)  # tower 0
     np.testing.assert_allclose(r[2], expect, atol=1e-9)  # its rover L(0) = 2
-    # bonus radius is sqrt(0.1725) = 0.41533 in Euclidean distance
-    assert np.isclose(np.sqrt(0.1725), 0.41533, atol=1e-5)
+
+
+@pytest.mark.parametrize("dist, bonus", [(0.4153, True), (0.4154, False)])
+def test_bonus_radius_is_euclidean_in_both_coordinates(dist, bonus):
+    """The bonus radius is sqrt(0.1725) = 0.41533: a rover on the diagonal at Euclidean
+    distance 0.4153 gets it, at 0.4154 not (an x-only, L1 or L-inf distance would differ)."""
+    env = envs_jax.make("rover_tower")
+    s, pos = _state(env, 0.2)
+    pos = pos.copy()
+    pos[2] = pos[8 + 5] + dist / np.sqrt(2.0)  # rover of tower 0 (perm[0] = 2), goal 5
+    s = env.state_from_arrays(pos=pos, listener_of_speaker=np.array((2, 0, 3, 1)),
+                              goal_of_speaker=np.array((5, 5, 0, 1)))
+    r = np.asarray(env.rewards(s))
+    np.testing.assert_allclose(r[4], -dist**2 + (10.0 if bonus else 0.0), atol=1e-9)
 
 
 def test_pairing_routes_observations_and_rewards():

@@ -1,9 +1,20 @@
-"""Probe learning test: a one-step cooperative matrix game.
+"""Probe learning test: a one-step cooperative game that only the attention can solve.
 
-Two agents, three actions each, both receive P[a1, a2]. Batches hold uniformly random joint
-actions and terminal next states (so the TD target is the standardised reward). After training,
-every member-averaged critic must reproduce the standardised payoff table and both greedy
-policies must pick the joint optimum (2, 2).
+Three agents, two actions each. Agent 0 observes a random bit b (one-hot), agent 1 observes a
+constant, agent 2 (a distractor) observes noise and acts at random. Every agent receives
+
+    R = 1[a_0 == b] + 0.5 * 1[a_1 == 1].
+
+Batches hold uniformly random joint actions and terminal next states, so the TD target is the
+standardised reward. Agent 1's critic sees its own (constant) observation through its state
+encoder and everything about agents 0 and 2 only through the attention over the other agents'
+(o_j, a_j) encodings, so fitting R's dependence on (b, a_0) is routed by the attention
+alone, past the distractor. After training:
+
+* agent 1's member-averaged critic reproduces the standardised payoff as a function of
+  (b, a_0, a_1) within 0.2 (the effect of matching b is 1.79 standardised units, so a critic
+  that ignores agent 0 misses by about 0.9), and agent 2's action changes it by less than 0.2;
+* the greedy policies are a_0 = b for both values of b and a_1 = 1.
 """
 
 import functools
@@ -17,20 +28,35 @@ from c2e_jax.algos.c2e.learner import act, default_hparams, init, update_step
 from c2e_jax.nets.attention import critic_inputs, fused_ensemble
 from c2e_jax.types import Batch, EnvSpec
 
-PAYOFF = np.array([[0.0, 0.0, 1.0], [0.0, 2.0, 0.0], [1.0, 0.0, 5.0]], np.float32)
-SPEC = EnvSpec((1, 1), (3, 3))
+SPEC = EnvSpec((2, 1, 2), (2, 2, 2))
 B = 128
-STEPS = 400
+STEPS = 500
 CFG = C2EConfig(actor_hidden=(32, 32), encoder_hidden=32, critic_hidden=32, attention_heads=2,
-                ensemble_size=3, num_candidates=2)
+                ensemble_size=2, num_candidates=2)
+# R over (a_0 == b, a_1 == 1) is 0, 0.5, 1, 1.5 with probability 1/4 each
+R_MEAN = 0.75
+R_STD = float(np.std([0.0, 0.5, 1.0, 1.5]))
+
+
+def payoff(bit, a0, a1):
+    return (a0 == bit).astype(jnp.float32) + 0.5 * (a1 == 1).astype(jnp.float32)
+
+
+def observations(bit, noise):
+    """[B] bits and [B, 2] noise -> zero-padded obs [B, 3, 2]."""
+    o0 = jax.nn.one_hot(bit, 2)
+    o1 = jnp.zeros_like(o0).at[:, 0].set(1.0)
+    return jnp.stack([o0, o1, noise], axis=1)
 
 
 def game_batch(key):
-    acts = jax.random.randint(key, (B, 2), 0, 3).astype(jnp.int32)
-    r = jnp.asarray(PAYOFF)[acts[:, 0], acts[:, 1]]
-    obs = jnp.ones((B, 2, 1))
-    return Batch(obs, acts, jnp.stack([r, r], 1), obs, jnp.ones((B, 2)),
-                 jnp.full((2,), PAYOFF.mean()), jnp.full((2,), PAYOFF.std()))
+    kb, ka, kn = jax.random.split(key, 3)
+    bit = jax.random.bernoulli(kb, 0.5, (B,)).astype(jnp.int32)
+    acts = jax.random.randint(ka, (B, 3), 0, 2).astype(jnp.int32)
+    obs = observations(bit, jax.random.normal(kn, (B, 2)))
+    r = payoff(bit, acts[:, 0], acts[:, 1])
+    return Batch(obs, acts, jnp.stack([r] * 3, 1), obs, jnp.ones((B, 3)),
+                 jnp.full((3,), R_MEAN), jnp.full((3,), R_STD))
 
 
 @functools.partial(jax.jit, static_argnums=1)
@@ -45,27 +71,28 @@ def train(key, steps):
     return jax.lax.scan(body, state, jax.random.split(key, steps))
 
 
-def test_matrix_game_critics_fit_payoff_and_policies_find_joint_optimum():
+def test_attention_routes_another_agents_observation():
     state, losses = train(jax.random.key(0), STEPS)
     assert np.all(np.isfinite(losses))
-    # all 9 joint actions (each agent's actions stay uniform, so the critic's batch
-    # statistics equal the training ones)
-    a1, a2 = np.meshgrid(np.arange(3), np.arange(3), indexing="ij")
-    acts = np.stack([a1.ravel(), a2.ravel()], 0)  # [N, 9]
-    x = critic_inputs(jnp.ones((2, 9, 1)), jax.nn.one_hot(acts, 3), SPEC, CFG.norm_eps)
+    assert np.mean(np.asarray(losses[-50:])) < 0.1 * np.mean(np.asarray(losses[:10]))
+    # every (b, a0, a1, a2) combination, the distractor's noise fixed at 0
+    grid = np.stack(np.meshgrid(*[np.arange(2)] * 4, indexing="ij"), -1).reshape(-1, 4)
+    bit, acts = jnp.asarray(grid[:, 0]), jnp.asarray(grid[:, 1:])
+    obs = jnp.swapaxes(observations(bit, jnp.zeros((16, 2))), 0, 1)     # [N, 16, D]
+    # the critic's input normalisation uses batch statistics: evaluate on the 16-row grid
+    # (balanced like the training batches: b and every action uniform, independent)
+    x = critic_inputs(obs, jax.nn.one_hot(acts.T, 2), SPEC, CFG.norm_eps)
     q_all, _, _ = fused_ensemble(state.critic_params, x, SPEC, CFG.attention_heads,
                                  CFG.leaky_slope)
-    q = np.asarray(q_all).mean(0)  # [N, 9, A]: Q_i(o, ., a_-i)
-    table = (PAYOFF - PAYOFF.mean()) / PAYOFF.std()
-    q0 = q[0][np.arange(9), acts[0]].reshape(3, 3)  # Q_0(a1, a2)
-    q1 = q[1][np.arange(9), acts[1]].reshape(3, 3)
-    # margin: 0.15 standardised units (the table spans 3.2); a constant critic would miss by 2.6
-    np.testing.assert_allclose(q0, table, atol=0.15)
-    np.testing.assert_allclose(q1, table, atol=0.15)
-    # the all-action head is consistent: Q_0(., a2) for fixed a2 is column a2 of the table
-    np.testing.assert_allclose(q[0][acts[1] == 2][0], table[:, 2], atol=0.15)
-    assert np.mean(np.asarray(losses[-50:])) < 0.1 * np.mean(np.asarray(losses[:10]))
-    obs = jnp.ones((1, 2, 1))
-    np.testing.assert_array_equal(act(state, obs, jax.random.key(1), False), [[2, 2]])
-    samples = act(state, jnp.ones((1000, 2, 1)), jax.random.key(2), True)
-    assert np.mean(np.asarray(samples) == 2) > 0.9  # policies concentrate on the optimum
+    q1 = np.asarray(q_all).mean(0)[1]                                     # [16, A]: Q_1
+    q1_taken = q1[np.arange(16), grid[:, 2]]
+    table = (np.asarray(payoff(bit, acts[:, 0], acts[:, 1])) - R_MEAN) / R_STD
+    np.testing.assert_allclose(q1_taken, table, atol=0.2)
+    # the distractor's action does not matter (rows differing only in a2)
+    q1_by_a2 = q1_taken.reshape(8, 2)
+    assert np.max(np.abs(q1_by_a2[:, 0] - q1_by_a2[:, 1])) < 0.2
+    # greedy policies: agent 0 reads its bit, agent 1 picks action 1
+    for b in (0, 1):
+        o = observations(jnp.array([b]), jnp.zeros((1, 2)))
+        a = np.asarray(act(state, o, jax.random.key(1), False))[0]
+        assert a[0] == b and a[1] == 1, (b, a)

@@ -18,6 +18,7 @@ from c2e_jax.algos.c2e.learner import (
     default_hparams,
     init,
     make_critic_member,
+    sample_draws,
     update_step,
 )
 from c2e_jax.nets.attention import critic_inputs, ensemble_apply, fused_ensemble
@@ -231,31 +232,107 @@ def test_one_members_mask_does_not_affect_another_members_gradient(routing_setup
 
 
 # ----------------------------------------------------------------------------- ablations
+#
+# The comparisons below are between *different* compiled programs (vmapped vs single, static
+# skip vs traced weight), so they use tolerances: pre-update quantities (the critic-side
+# metrics) at float32 rounding (rtol 1e-5), gradients through Adam's first and second moments
+# (mu = 0.1 g, nu = 0.001 g^2 after one step) at rtol 1e-4 plus an absolute floor of 1e-6 of
+# the leaf's largest moment, and metrics computed after the critic step (policy side) at rtol
+# 2e-3. Raw parameters after an Adam step are never compared across programs: Adam turns a
+# rounding-level gradient g into a step lr * g / (|g| + eps) of up to lr.
+
+PRE_UPDATE = ("critic_loss", "infonce_loss", "infonce_acc", "q_mean", "q_ensemble_std",
+              "target_mean", "attention_reg", "critic_grad_norm", "entropy")
+POST_CRITIC = ("policy_loss", "policy_grad_norm")
+
+
+def assert_metrics_close(m_a, m_b, i=None):
+    for name in PRE_UPDATE:
+        a = m_a[name] if i is None else m_a[name][i]
+        np.testing.assert_allclose(a, m_b[name], rtol=1e-5, atol=1e-6, err_msg=name)
+    for name in POST_CRITIC:
+        a = m_a[name] if i is None else m_a[name][i]
+        np.testing.assert_allclose(a, m_b[name], rtol=2e-3, atol=1e-5, err_msg=name)
+
+
+def adam_moments(opt_state):
+    """(mu, nu) pytrees of the critic's chain(add_decayed_weights, scale_by_adam) state."""
+    adam = opt_state[1]
+    return adam.mu, adam.nu
+
+
+def assert_moments_close(opt_a, opt_b, skip=()):
+    for tree_a, tree_b in zip(adam_moments(opt_a), adam_moments(opt_b), strict=True):
+        for name in tree_b:
+            if name in skip:
+                continue
+            a, b = np.asarray(tree_a[name]), np.asarray(tree_b[name])
+            floor = 1e-6 * max(float(np.abs(b).max()), 1e-30)
+            np.testing.assert_allclose(a, b, rtol=1e-4, atol=floor, err_msg=name)
+
+
+def critic_side_recomputed(st, batch, key):
+    """The critic-side metrics recomputed from the pre-update state with the update's own
+    draws (`sample_draws`): q [K, N, B] of the TD pass, InfoNCE loss and accuracy [K, N]."""
+    cfg, spec = st.cfg, st.spec
+    draws = sample_draws(key, cfg, spec, batch.obs.shape[0], st.hparams.bootstrap_prob)
+    obs = jnp.swapaxes(batch.obs, 0, 1)
+    act_oh = jax.nn.one_hot(batch.actions.T, spec.max_action_dim)
+    x = critic_inputs(obs, act_oh, spec, cfg.norm_eps)
+    y = jnp.zeros(obs.shape[:2])
+    _, aux = critic_objective(st.critic_params, x, act_oh, y, draws.masks,
+                              (draws.dropout_anchor, draws.dropout_positive), st.hparams, cfg,
+                              spec)
+    return aux
 
 
 @pytest.mark.parametrize("variant, extra", [
     ("wo_en", {"contrastive_batch": 8}),
-    ("wo_cl", {"target_mode": "mean", "entropy_in_discount": False, "bootstrap_masks": False}),
+    ("c2e", {"target_mode": "mean", "entropy_in_discount": False}),
 ])
-def test_ablation_paths(variant, extra):
-    """K = 1 ("w/o En") and contrastive_weight = 0 ("w/o CL"), each with other non-default
-    options, run end to end."""
+def test_metrics_are_what_they_claim(variant, extra):
+    """K = 1 ("w/o En", InfoNCE on 8 samples) and K = 3 with other options: the logged
+    infonce_loss / infonce_acc / q_ensemble_std equal a recomputation from the pre-update
+    state with the same draws (std over members is exactly 0 for K = 1)."""
     spec = TASKS["co_comm"]
     small = {k: v for k, v in SMALL.items() if k != "ensemble_size"}
     cfg = C2EConfig.variant(variant, **small, **extra)
     st = init(jax.random.key(0), cfg, spec)
-    st2, m = update(st, random_batch(jax.random.key(1), spec, 16), jax.random.key(2))
-    assert all(np.isfinite(v) for v in m.values())
-    if not cfg.use_contrastive:
-        assert "nce_W" not in st.critic_params and st.nce_W is None
-        assert float(m["infonce_loss"]) == 0.0 and float(m["infonce_acc"]) == 0.0
-    else:
-        assert float(m["infonce_loss"]) > 0.0
+    batch, key = random_batch(jax.random.key(1), spec, 16), jax.random.key(2)
+    _, m = update(st, batch, key)
+    aux = jax.jit(critic_side_recomputed)(st, batch, key)
+    np.testing.assert_allclose(m["infonce_loss"], jnp.mean(aux["nce"]), rtol=1e-5)
+    np.testing.assert_allclose(m["infonce_acc"], jnp.mean(aux["acc"]), rtol=1e-5)
+    std = jnp.mean(jnp.std(aux["q"], axis=0))
+    np.testing.assert_allclose(m["q_ensemble_std"], std, rtol=1e-5, atol=1e-7)
     if cfg.ensemble_size == 1:
         assert float(m["q_ensemble_std"]) == 0.0
-        assert st2.critic_params["head1_kernel"].shape[0] == 1
     else:
-        assert float(m["q_ensemble_std"]) > 0.0
+        assert float(std) > 1e-3  # the members differ, so the check above is not 0 == 0
+
+
+def test_without_cl_equals_contrastive_weight_zero():
+    """"w/o CL" skips the InfoNCE branch at compile time; it must equal the full learner with
+    the (traced) contrastive weight set to 0: same critic-side metrics and the same
+    gradients (Adam moments) on every shared parameter; only W and the InfoNCE metrics
+    differ."""
+    spec = TASKS["co_comm"]
+    batch, key = random_batch(jax.random.key(1), spec, 16), jax.random.key(2)
+    full = small_cfg()
+    st_full = init(jax.random.key(0), full, spec, default_hparams(full, contrastive_weight=0.0))
+    skip = small_cfg(contrastive_weight=0.0)
+    st_skip = init(jax.random.key(0), skip, spec)
+    assert "nce_W" not in st_skip.critic_params and st_skip.nce_W is None
+    n_full, m_full = update(st_full, batch, key)
+    n_skip, m_skip = update(st_skip, batch, key)
+    assert float(m_full["infonce_loss"]) > 0.0  # computed, but weighted by 0
+    for name in ("critic_loss", "q_mean", "q_ensemble_std", "target_mean", "critic_grad_norm"):
+        np.testing.assert_allclose(m_skip[name], m_full[name], rtol=1e-5, err_msg=name)
+    assert_moments_close(n_skip.critic_opt_state, n_full.critic_opt_state, skip=("nce_W",))
+    with pytest.raises(AssertionError):  # the moment check is not vacuous: weight 1 differs
+        w1 = init(jax.random.key(0), full, spec)
+        assert_moments_close(n_skip.critic_opt_state, update(w1, batch, key)[0].critic_opt_state,
+                             skip=("nce_W",))
 
 
 # ----------------------------------------------------------------------------- vmap
@@ -271,12 +348,10 @@ def test_vmap_over_seeds_matches_separate_calls_and_is_deterministic():
     vs, vm = vupdate(states, b, ukeys)
     for i in range(2):
         s, m = update(init(keys[i], cfg, spec), b, ukeys[i])
-        for name in m:
-            np.testing.assert_allclose(vm[name][i], m[name], rtol=2e-5, atol=1e-6)
-        for x, y in zip(jax.tree_util.tree_leaves(s.critic_params),
-                        jax.tree_util.tree_leaves(vs.critic_params), strict=True):
-            np.testing.assert_allclose(x, y[i], rtol=2e-5, atol=1e-6)
-    # same key, same result (bitwise)
+        assert_metrics_close(vm, m, i)
+        assert_moments_close(jax.tree.map(lambda x, i=i: x[i], vs.critic_opt_state),
+                             s.critic_opt_state)
+    # same key, same result (bitwise: the same compiled program twice)
     s1, m1 = update(init(keys[0], cfg, spec), b, ukeys[0])
     s2, m2 = update(init(keys[0], cfg, spec), b, ukeys[0])
     assert tree_equal((s1, m1), (s2, m2))
@@ -284,20 +359,27 @@ def test_vmap_over_seeds_matches_separate_calls_and_is_deterministic():
     assert not tree_equal(s1.critic_params, s3.critic_params)
 
 
-def test_vmap_over_hyperparameters_in_one_program():
+def test_vmap_over_hyperparameters_matches_separate_calls():
+    """Each point of a vmapped (critic_lr, dropout) sweep equals a separate call at that
+    point; lr 0 leaves the critic exactly where it was (bitwise: p - 0 * u = p)."""
     spec = TASKS["co_comm"]
     cfg = small_cfg()
+    lrs, drops = jnp.array([0.0, 1e-2]), jnp.array([0.0, 0.5])
     hps = jax.vmap(lambda lr, p: default_hparams(cfg).replace(critic_lr=lr, dropout=p))(
-        jnp.array([0.0, 1e-2]), jnp.array([0.0, 0.5]))
+        lrs, drops)
     keys = jnp.stack([jax.random.key(0)] * 2)
     states = jax.vmap(init, in_axes=(0, None, None, 0))(keys, cfg, spec, hps)
     b = random_batch(jax.random.key(1), spec, 16)
     new, m = vupdate(states, b, jnp.stack([jax.random.key(2)] * 2))
+    for i in range(2):
+        hp = default_hparams(cfg, critic_lr=float(lrs[i]), dropout=float(drops[i]))
+        s, mi = update(init(jax.random.key(0), cfg, spec, hp), b, jax.random.key(2))
+        assert_metrics_close(m, mi, i)
+        assert_moments_close(jax.tree.map(lambda x, i=i: x[i], new.critic_opt_state),
+                             s.critic_opt_state)
     first = jax.tree_util.tree_map(lambda v: v[0], new.critic_params)
     start = jax.tree_util.tree_map(lambda v: v[0], states.critic_params)
-    assert tree_equal(first, start)  # lr 0 -> critic unchanged
-    second = jax.tree_util.tree_map(lambda v: v[1], new.critic_params)
-    assert not tree_equal(second, start)
+    assert tree_equal(first, start)
     # dropout 0 vs 0.5 changes the critic forward (different TD loss on identical params)
     assert float(m["critic_loss"][0]) != float(m["critic_loss"][1])
 

@@ -137,3 +137,58 @@ def test_ctrl_c_writes_checkpoint_and_same_command_resumes(tmp_path, monkeypatch
     assert ck.steps(str(tmp_path)) == [1, 4]
     with pytest.raises(train_mod.ConfigError, match="another config"):
         train_mod.resolve(argv[:-1] + ["seeds=2"])
+
+
+def _numbered_buffer(capacity: int, n: int):
+    """A buffer that received transitions 0..n-1 (obs[..., 0] = its number, reward = n*2)."""
+    buf = replay.init(capacity, 2, 3)
+    for start in range(0, n, 4):
+        ids = np.arange(start, min(start + 4, n), dtype=np.float32)
+        o = np.zeros((len(ids), 2, 3), np.float32)
+        o[..., 0] = ids[:, None]
+        r = np.stack([ids, 2 * ids], 1).astype(np.float32)
+        buf = replay.add(buf, o, np.zeros((len(ids), 2), np.int32), r, o + 0.5)
+    return buf
+
+
+@pytest.mark.parametrize("n, kept", [(12, range(0, 12)), (23, range(3, 23))])
+def test_sample_draws_only_stored_transitions(n, kept):
+    """Partly filled (12 of 20 slots) and wrapped (23 into 20: transitions 0-2 overwritten):
+    samples come only from the transitions the buffer holds, each of them, about uniformly;
+    the reward statistics are those of the held transitions (numpy recomputation)."""
+    import jax
+    from scipy import stats
+
+    buf = _numbered_buffer(20, n)
+    b = replay.sample(buf, jax.random.PRNGKey(1), 4000)
+    ids = np.asarray(b.obs[:, 0, 0]).astype(int)
+    assert set(ids) == set(kept)                      # nothing else, nothing missing
+    np.testing.assert_array_equal(np.asarray(b.next_obs[:, 0, 0]), ids + 0.5)
+    counts = np.bincount(ids - kept[0], minlength=len(kept))
+    assert stats.chisquare(counts).pvalue > 1e-3
+    held = np.stack([np.array(kept), 2 * np.array(kept)], 1).astype(np.float64)
+    st = replay.reward_stats(buf)
+    np.testing.assert_allclose(st.mean, held.mean(0), rtol=1e-6)
+    np.testing.assert_allclose(st.std, held.std(0), rtol=1e-5)
+    np.testing.assert_allclose(st.team_mean, held.sum(1).mean(), rtol=1e-6)
+    np.testing.assert_allclose(st.team_std, held.sum(1).std(), rtol=1e-5)
+    np.testing.assert_array_equal(np.asarray(b.reward_mean), np.asarray(st.mean))
+
+
+def test_reward_statistics_do_not_depend_on_the_capacity():
+    """Bitwise: the same transitions in a buffer of 20 slots, of 5000 and grown from 20 to 5000
+    give the same statistics (what makes extending a run on resume exact)."""
+    import jax
+
+    small, big = _numbered_buffer(20, 17), _numbered_buffer(5000, 17)
+    grown = replay.grow(small, 5000, 17)
+    ref = jax.tree.leaves(replay.reward_stats(big))
+    for buf in (small, grown):
+        for a, b in zip(jax.tree.leaves(replay.reward_stats(buf)), ref, strict=True):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert int(grown.ptr) == int(big.ptr) == 17 and int(grown.size) == 17
+    for name in ("obs", "actions", "rewards", "next_obs"):
+        np.testing.assert_array_equal(np.asarray(getattr(grown, name)),
+                                      np.asarray(getattr(big, name)))
+    with pytest.raises(ValueError, match="wrapped"):
+        replay.grow(_numbered_buffer(20, 23), 5000, 23)

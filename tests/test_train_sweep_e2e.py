@@ -26,7 +26,12 @@ def test_sweep_trains_variants_and_reports(tmp_path):
     with open(os.path.join(out, "table.csv")) as f:
         rows = list(csv.DictReader(f))
     assert [r["algo"] for r in rows] == ["c2e", "c2e_no_en_cl"]
-    assert all(r["seeds"] == "2" and float(r["r_avg"]) < 0 for r in rows)
+    for r in rows:  # the table reports each run's own summary.json
+        summ = json.load(open(os.path.join(out, r["algo"], "summary.json")))
+        across = summ["points"][0]["across_seeds"]
+        assert r["seeds"] == "2"
+        assert float(r["r_avg"]) == across["r_avg"] and float(r["r_std"]) == across["r_std"]
+        assert int(r["episodes"]) == summ["episodes_done"] == 16
     assert os.path.getsize(os.path.join(out, "curves.png")) > 0
     mtime = os.path.getmtime(os.path.join(out, "c2e", "metrics.csv"))
     again = sweep.run([*TINY, "algos=[c2e,c2e_no_en_cl]", f"out={out}"])
