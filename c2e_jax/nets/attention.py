@@ -204,8 +204,7 @@ def fused_encode(params: dict, x_sa: jax.Array, spec: EnvSpec, heads: int, slope
     q = jnp.einsum("knbh,khf->knbf", s, params["query"]).reshape(k_ens, n, b, nh, dk)
     logits = jnp.einsum("kibhd,kjbhd->kbhij", q, keys)  # [K, B, heads, N, N]
     off = 1.0 - np.eye(n, dtype=np.float32)
-    w = jax.nn.softmax(jnp.where(off > 0, logits * np.float32(1 / np.sqrt(dk)), NEG_INF),
-                       axis=-1)
+    w = jax.nn.softmax(jnp.where(off > 0, logits * float(1 / np.sqrt(dk)), NEG_INF), axis=-1)
     x = jnp.einsum("kbhij,kjbhd->kibhd", w, vals).reshape(k_ens, n, b, h)
     reg = jnp.sum(jnp.square(logits) * off, axis=(1, 2, 4)) / (b * (n - 1))  # [K, N]
     return jnp.concatenate([s, x], axis=-1), reg

@@ -350,7 +350,8 @@ def update_with_draws(state: LearnerState, batch: Batch, draws: UpdateDraws):
     obs = jnp.swapaxes(batch.obs, 0, 1).astype(dt)  # [N, B, D]
     next_obs = jnp.swapaxes(batch.next_obs, 0, 1).astype(dt)
     act_oh = jax.nn.one_hot(batch.actions.T, a_dim, dtype=dt)  # [N, B, A]
-    r = losses.standardise_rewards(batch.rewards, batch.reward_mean, batch.reward_std).T
+    r = losses.standardise_rewards(batch.rewards.astype(dt), batch.reward_mean.astype(dt),
+                                   batch.reward_std.astype(dt)).T
     done = batch.dones.T.astype(dt)
 
     # ---- target: a' ~ target policy (batch-stat normalisation of o'), Eq. 8

@@ -113,7 +113,7 @@ def infonce_loss(logits: jax.Array, pos_logits: jax.Array):
     m = jax.lax.stop_gradient(jnp.max(logits, axis=-1))
     lse = m + jnp.log(jnp.sum(jnp.exp(logits - m[..., None]), axis=-1))
     hit = jax.lax.stop_gradient(pos_logits) >= m - 1e-5 * (1.0 + jnp.abs(m))
-    return jnp.mean(lse - pos_logits, axis=-1), jnp.mean(hit.astype(jnp.float32), axis=-1)
+    return jnp.mean(lse - pos_logits, axis=-1), jnp.mean(hit.astype(logits.dtype), axis=-1)
 
 
 # ----------------------------------------------------------------------------- Eq. 6
