@@ -49,8 +49,6 @@ def load_run(run_dir: str, step: int = -1):
     """(trainer, TrainState, step) restored from `run_dir`'s checkpoint."""
     import dataclasses
 
-    import jax
-
     from c2e_jax.train import checkpoint as ck
     from c2e_jax.train import load_run_config
     from c2e_jax.train.trainer import make_train
@@ -62,7 +60,7 @@ def load_run(run_dir: str, step: int = -1):
     tr = make_train(cfg)
     fp = ck.fingerprint(cfg.to_dict(), json.loads(json.dumps(dataclasses.asdict(tr.lcfg))),
                         tr.spec)
-    state, _meta, step = ck.restore(run_dir, jax.eval_shape(tr.init), fp, step)
+    state, _meta, step = ck.restore(run_dir, tr.abstract_state(), fp, step)
     return tr, state, step
 
 

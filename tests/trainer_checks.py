@@ -96,7 +96,7 @@ def restore_final(cfg, learner=None):
     tr = make_train(cfg, learner=learner)
     fp = ck.fingerprint(cfg.to_dict(), json.loads(json.dumps(dataclasses.asdict(tr.lcfg))),
                         tr.spec)
-    state, meta, _ = ck.restore(cfg.out_dir, jax.eval_shape(tr.init), fp)
+    state, meta, _ = ck.restore(cfg.out_dir, tr.abstract_state(), fp)
     return state, meta
 
 

@@ -64,7 +64,17 @@ class TrainConfig:
     keep_checkpoints: int = _f(3, "how many of the latest checkpoints are kept")
     progress: bool = _f(True, "draw the progress bar on stderr")
     max_memory_fraction: float = _f(
-        0.8, "refuse to start when the replay buffers need more than this fraction of RAM")
+        0.8, "refuse to start when a device's runs need more than this fraction of its memory "
+        "(host RAM on CPU)")
+    devices: str = _f(
+        "all", "shard the runs over this many devices (an int), or 'all': every device, or "
+        "the most that divide the number of runs evenly")
+    distributed: bool = _f(
+        False, "call jax.distributed.initialize() (env vars / SLURM, or coordinator=, "
+        "num_processes=, process_id=) and shard the runs over every process's devices")
+    coordinator: str = _f("", "with distributed: the coordinator HOST:PORT ('' = auto-detect)")
+    num_processes: int = _f(0, "with distributed: number of processes (0 = auto-detect)")
+    process_id: int = _f(-1, "with distributed: this process's index (-1 = auto-detect)")
     algo_overrides: tuple = _f((), "internal: algo.<field> overrides", hidden=True)
     sweep: tuple = _f((), "internal: sweep.<field> grids", hidden=True)
 

@@ -21,7 +21,7 @@ import signal
 import sys
 import time
 
-from c2e_jax.train import outputs, replay
+from c2e_jax.train import outputs, replay, sharding
 from c2e_jax.train.checkpoint import CheckpointError
 from c2e_jax.train.cli import RESUME_OVERRIDABLE, help_text, parse_args
 from c2e_jax.train.config import ConfigError, TrainConfig
@@ -171,10 +171,10 @@ def _restore(cfg: TrainConfig, tr, fp: dict, env, learner):
 
     saved_cap = ck.saved_capacity(cfg.out_dir, cfg.resume_step)
     if saved_cap is None or saved_cap == cfg.capacity:
-        return ck.restore(cfg.out_dir, jax.eval_shape(tr.init), fp, cfg.resume_step)
+        return ck.restore(cfg.out_dir, tr.abstract_state(), fp, cfg.resume_step)
     old = make_train(dataclasses.replace(cfg, buffer_capacity=saved_cap), env=env,
-                     learner=learner)
-    state, meta, step = ck.restore(cfg.out_dir, jax.eval_shape(old.init), fp, cfg.resume_step)
+                     learner=learner, devices=list(tr.mesh.devices.flat))
+    state, meta, step = ck.restore(cfg.out_dir, old.abstract_state(), fp, cfg.resume_step)
     t = int(state.t)
     if cfg.capacity < saved_cap or t > saved_cap:
         why = ("it would shrink the replay buffer" if cfg.capacity < saved_cap else
@@ -185,8 +185,8 @@ def _restore(cfg: TrainConfig, tr, fp: dict, env, learner):
                           f"to a replay capacity of {cfg.capacity}: {why}")
     buf = jax.vmap(lambda b: replay.grow(b, cfg.capacity, t))(state.runs.buffer)
     runs = RunState(learner=state.runs.learner, buffer=buf, key=state.runs.key)
-    return TrainState(runs=runs, t=state.t, iteration=state.iteration,
-                      updates=state.updates), meta, step
+    state = TrainState(runs=runs, t=state.t, iteration=state.iteration, updates=state.updates)
+    return jax.device_put(state, tr.shardings(state)), meta, step
 
 
 def train(cfg: TrainConfig, resume: bool = False, env=None, learner=None,
@@ -197,21 +197,31 @@ def train(cfg: TrainConfig, resume: bool = False, env=None, learner=None,
     Ctrl-C would; used by the resume tests. Raises `DivergedError` (after writing
     summary.json, without a checkpoint of the bad state) when a run goes non-finite.
     """
-    import jax
 
     from c2e_jax.train import checkpoint as ck
     from c2e_jax.train.trainer import make_train, run_seeds
 
-    log = (lambda *a: None) if quiet else (lambda *a: print(*a, file=sys.stderr, flush=True))
     out = cfg.out_dir
     os.makedirs(out, exist_ok=True)
-    tr = make_train(cfg, env=env, learner=learner)
+    writer = sharding.is_writer()
+    if not writer:
+        quiet = True
+    log = (lambda *a: None) if quiet else (lambda *a: print(*a, file=sys.stderr, flush=True))
+    tr = make_train(cfg, env=env, learner=learner,
+                    devices=sharding.select_devices(cfg, warn=not quiet))
     mem = replay_memory(cfg, tr.env)
+    plan = sharding.plan_memory(tr.abstract_state(), tr.mesh.size, cfg.max_memory_fraction,
+                                tr.mesh.devices.flat[0])
+    mem["per_device"] = plan
     log(f"[train] {cfg.env} algo={cfg.algo} runs={cfg.num_runs} ({cfg.seeds} seeds x "
         f"{len(cfg.sweep_points)} sweep points) episodes={cfg.total_episodes} T={cfg.T} "
         f"E={cfg.n_envs} -> {out}")
     log(f"[train] replay: {mem['bytes_per_transition']} B/transition x {mem['capacity']} "
         f"capacity x {mem['runs']} runs = {_gib(mem['total_bytes'])}")
+    log(f"[train] memory per device: {_gib(plan['bytes_per_device'])} ({plan['runs_per_device']}"
+        f" runs: replay {_gib(plan['replay_bytes'])} + learner {_gib(plan['learner_bytes'])}) "
+        f"on {plan['devices']} x {tr.mesh.devices.flat[0].device_kind} of "
+        f"{_gib(plan['device_bytes'])} ({plan['device_memory_source']})")
 
     fp = ck.fingerprint(cfg.to_dict(), json.loads(json.dumps(dataclasses.asdict(tr.lcfg))),
                         tr.spec)
@@ -231,8 +241,9 @@ def train(cfg: TrainConfig, resume: bool = False, env=None, learner=None,
         state = tr.init()
         rows, wall0 = [], 0.0
     # only now (the checkpoint, if any, was readable) are the run's files rewritten
-    write_config(os.path.join(out, "config.json"), cfg, tr.lcfg, tr.env, mem)
-    outputs.write_csv(csv_path, rows, cols)
+    if writer:
+        write_config(os.path.join(out, "config.json"), cfg, tr.lcfg, tr.env, mem)
+        outputs.write_csv(csv_path, rows, cols)
     mngr = ck.manager(out, keep=cfg.keep_checkpoints)
 
     it = int(state.iteration)
@@ -273,7 +284,7 @@ def train(cfg: TrainConfig, resume: bool = False, env=None, learner=None,
         while it < n_iters:
             n = min(chunk_iters, n_iters - it)
             state, logs = tr.run_chunk(state, n)
-            logs = jax.device_get(logs)
+            logs = sharding.gather(logs)
             wall = wall0 + time.time() - t_start
             diverged = _divergence_message(logs, it, cfg, seeds, points, metric_names,
                                            ck.steps(out))
@@ -283,7 +294,8 @@ def train(cfg: TrainConfig, resume: bool = False, env=None, learner=None,
                                      points=points, agent_names=agent_names,
                                      metric_names=metric_names, wall_s=wall)
             rows += new
-            outputs.append_csv(csv_path, new, cols)
+            if writer:
+                outputs.append_csv(csv_path, new, cols)
             it += n
             chunks += 1
             last = [r["reward_per_step"] for r in new[-cfg.num_runs:]]
@@ -305,8 +317,9 @@ def train(cfg: TrainConfig, resume: bool = False, env=None, learner=None,
     summary.update({"env": cfg.env, "algo": cfg.algo, "episodes_done": it * cfg.n_envs,
                     "episodes_planned": n_iters * cfg.n_envs, "wall_s": wall,
                     "interrupted": interrupted or bool(diverged), "diverged": diverged})
-    outputs.write_json(os.path.join(out, "summary.json"), summary)
-    if rows:
+    if writer:
+        outputs.write_json(os.path.join(out, "summary.json"), summary)
+    if rows and writer:
         groups = {}
         for p, point in enumerate(points):
             label = cfg.algo + ("" if not point else " " + ",".join(f"{k}={v}"
@@ -334,10 +347,11 @@ def _saved_train_config(run_dir: str) -> TrainConfig | None:
 
 
 def _program_fields(cfg: TrainConfig) -> dict:
+    """What two commands must share to be "the same run" (all but where and how it runs)."""
     d = cfg.to_dict()
-    for k in ("out", "resume", "resume_step", "progress", "ckpt_every", "keep_checkpoints",
-              "max_memory_fraction"):
-        d.pop(k, None)
+    for k in ("out", "resume", *RESUME_OVERRIDABLE):
+        if k != "episodes":
+            d.pop(k, None)
     return d
 
 
@@ -393,7 +407,20 @@ def resolve(argv: list[str]) -> tuple[TrainConfig, bool]:
     except (ValueError, TypeError) as e:
         raise ConfigError(f"env={cfg.env!r}: {e}") from None
     check_memory(cfg, env)
+    sharding.select_devices(cfg, warn=False)  # a bad devices= fails here, before compiling
     return cfg, bool(resume_dir)
+
+
+def init_distributed_from_argv(argv: list[str]) -> None:
+    """With ``distributed=true`` on the command line, `jax.distributed.initialize` before
+    anything touches a device (the other keys of the run are parsed later)."""
+    from c2e_jax.train.cli import parse_value
+
+    names = ("distributed", "coordinator", "num_processes", "process_id")
+    kv = {k.strip().removeprefix("--"): v for k, _, v in (a.partition("=") for a in argv)}
+    fields = {n: parse_value(n, kv[n], type(getattr(TrainConfig, n))) for n in names if n in kv}
+    if fields.get("distributed"):
+        sharding.init_distributed(TrainConfig(**fields))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -402,6 +429,7 @@ def main(argv: list[str] | None = None) -> int:
         print(help_text())
         return 0
     try:
+        init_distributed_from_argv(argv)
         cfg, resume = resolve(argv)
         summary = train(cfg, resume=resume)
     except (ConfigError, CheckpointError) as e:

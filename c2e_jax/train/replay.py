@@ -105,20 +105,23 @@ def _filled_sum(x: jax.Array, size: jax.Array, fn) -> jax.Array:
     return jax.lax.fori_loop(0, n_blocks, body, zero)
 
 
-def reward_stats(buf: ReplayBuffer) -> RewardStats:
+def reward_stats(buf: ReplayBuffer, filled=None) -> RewardStats:
     """Mean and population std (ddof 0) of every filled reward, per agent and of the team sum.
 
     Two passes over the filled part (spec §5.3: MAAC standardises with the statistics of every
     filled entry; baselines §1.4: the team-reward methods use the statistics of r_tot itself).
     No epsilon is added here. The sums are independent of the capacity (`_filled_sum`).
+    ``filled`` may give the fill count (= ``buf.size``) as an unbatched value when the buffer
+    is vmapped over runs that share it.
     """
-    n = jnp.maximum(buf.size, 1).astype(jnp.float32)
+    size = buf.size if filled is None else filled
+    n = jnp.maximum(size, 1).astype(jnp.float32)
 
     def both(r):  # [b, N] -> [b, N + 1]: per-agent rewards and the team reward
         return jnp.concatenate([r, jnp.sum(r, axis=-1, keepdims=True)], axis=-1)
 
-    mean = _filled_sum(buf.rewards, buf.size, both) / n
-    var = _filled_sum(buf.rewards, buf.size, lambda r: jnp.square(both(r) - mean)) / n
+    mean = _filled_sum(buf.rewards, size, both) / n
+    var = _filled_sum(buf.rewards, size, lambda r: jnp.square(both(r) - mean)) / n
     std = jnp.sqrt(var)
     return RewardStats(mean=mean[:-1], std=std[:-1], team_mean=mean[-1], team_std=std[-1])
 

@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 
 from c2e_jax.algos.base import Learner
-from c2e_jax.train import replay
+from c2e_jax.train import replay, sharding
 from c2e_jax.train.config import TrainConfig
 from c2e_jax.types import EnvSpec
 
@@ -59,8 +59,19 @@ class Trainer:
     learner: Learner       # the algorithm (c2e_jax.algos.base.Learner protocol)
     lcfg: Any              # learner config
     spec: EnvSpec
-    init: Any              # (seed_values=None) -> TrainState
+    init: Any              # (seed_values=None) -> TrainState (placed on the mesh)
     run_chunk: Any         # (TrainState, n_iters: static int) -> (TrainState, logs)
+    mesh: Any              # 1-D jax.sharding.Mesh over the run axis
+
+    def shardings(self, state):
+        """NamedShardings of a TrainState (or abstract) of this program on its mesh."""
+        return sharding.state_shardings(self.mesh, state)
+
+    def abstract_state(self):
+        """Shapes, dtypes and mesh shardings of this program's `TrainState` (no compute)."""
+        abstract = jax.eval_shape(self.init)
+        return jax.tree.map(lambda a, sh: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=sh),
+                            abstract, self.shardings(abstract))
 
     @property
     def num_runs(self) -> int:
@@ -90,9 +101,12 @@ def stacked_hparams(cfg: TrainConfig, learner, lcfg):
     return jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *hps)
 
 
-def make_train(cfg: TrainConfig, env=None, learner=None) -> Trainer:
+def make_train(cfg: TrainConfig, env=None, learner=None, devices=None) -> Trainer:
     """Build the pure training program for `cfg` (env and learner injectable for tests;
     by default the learner is the registry entry of ``cfg.algo``).
+
+    The runs are sharded over ``devices`` (default: `sharding.select_devices(cfg)`, from
+    ``cfg.devices``): `init` places the state on that mesh and `run_chunk` keeps it there.
 
     The compiled functions depend only on the program's structure (env, learner config,
     E, capacity, schedule, number of runs, whether hyperparameters are swept), so configs
@@ -106,8 +120,11 @@ def make_train(cfg: TrainConfig, env=None, learner=None) -> Trainer:
     spec = EnvSpec.from_env(env)
     R = cfg.num_runs
     seeds = run_seeds(cfg)
+    if devices is None:
+        devices = sharding.select_devices(cfg, warn=False)
+    mesh = sharding.make_mesh(devices)
     init_jit, run_chunk = _program(env, learner, lcfg, spec, cfg.n_envs, cfg.capacity,
-                                   cfg.steps_per_update, cfg.num_updates, R)
+                                   cfg.steps_per_update, cfg.num_updates, R, mesh)
     hps = stacked_hparams(cfg, learner, lcfg)
 
     def init(seed_values=None) -> TrainState:
@@ -118,12 +135,14 @@ def make_train(cfg: TrainConfig, env=None, learner=None) -> Trainer:
         return init_jit(jnp.asarray(sv, jnp.uint32), hps)
 
     return Trainer(cfg=cfg, env=env, learner=learner, lcfg=lcfg, spec=spec, init=init,
-                   run_chunk=run_chunk)
+                   run_chunk=run_chunk, mesh=mesh)
 
 
 @functools.lru_cache(maxsize=16)
-def _program(env, learner, lcfg, spec: EnvSpec, E: int, C: int, spu: int, nup: int, R: int):
-    """(init_jit(seed_values [R], hparams [R] or None), run_chunk) of one program structure."""
+def _program(env, learner, lcfg, spec: EnvSpec, E: int, C: int, spu: int, nup: int, R: int,
+             mesh):
+    """(init_jit(seed_values [R], hparams [R] or None), run_chunk) of one program structure,
+    with the run axis sharded over ``mesh``."""
     N, D = spec.num_agents, spec.max_obs_dim
     T = int(env.episode_length)
     B = int(lcfg.batch_size)
@@ -140,7 +159,16 @@ def _program(env, learner, lcfg, spec: EnvSpec, E: int, C: int, spu: int, nup: i
         z = jnp.zeros((), jnp.int32)
         return TrainState(runs=runs, t=z, iteration=z, updates=z)
 
-    init_jit = jax.jit(init_fn)
+    init_cache: dict = {}  # one jitted init per hparams structure (None or swept leaves)
+
+    def init_jit(seed_values, hps):
+        """init_fn compiled to write every run's state straight onto its device."""
+        key = jax.tree.structure(hps)
+        if key not in init_cache:
+            abstract = jax.eval_shape(init_fn, seed_values, hps)
+            init_cache[key] = jax.jit(
+                init_fn, out_shardings=sharding.state_shardings(mesh, abstract))
+        return init_cache[key](seed_values, hps)
 
     # ------------------------------------------------------------- per-run pieces
     def reset_envs(run: RunState):
@@ -159,9 +187,11 @@ def _program(env, learner, lcfg, spec: EnvSpec, E: int, C: int, spu: int, nup: i
         buf = replay.add(run.buffer, obs, actions, rew, nobs)
         return run.replace(key=key, buffer=buf), nobs, es, rew.astype(jnp.float32)
 
-    def update_cycle(ls, key, buf: replay.ReplayBuffer):
-        """`num_updates` updates of one run; returns (learner, key, summed metrics [M])."""
-        stats = replay.reward_stats(buf)
+    def update_cycle(ls, key, buf: replay.ReplayBuffer, filled):
+        """`num_updates` updates of one run; returns (learner, key, summed metrics [M]).
+        ``filled`` = min(t, C), the fill count every run's buffer shares (unbatched, so the
+        statistics fold's loop bound needs no cross-device agreement)."""
+        stats = replay.reward_stats(buf, filled)
 
         def one(carry, _):
             ls, key = carry
@@ -193,7 +223,8 @@ def _program(env, learner, lcfg, spec: EnvSpec, E: int, C: int, spu: int, nup: i
             # only the (small) learner state and keys pass through the cond; the buffer is
             # a read-only operand, so the branch never copies it
             def yes(lk):
-                return jax.vmap(update_cycle)(lk[0], lk[1], runs.buffer)
+                return jax.vmap(update_cycle, in_axes=(0, 0, 0, None))(
+                    lk[0], lk[1], runs.buffer, jnp.minimum(t, C))
 
             def no(lk):
                 return lk[0], lk[1], jnp.zeros((R, n_metrics), jnp.float32)
