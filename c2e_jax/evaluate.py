@@ -60,7 +60,8 @@ def load_run(run_dir: str, step: int = -1):
     tr = make_train(cfg)
     fp = ck.fingerprint(cfg.to_dict(), json.loads(json.dumps(dataclasses.asdict(tr.lcfg))),
                         tr.spec)
-    state, _meta, step = ck.restore(run_dir, tr.abstract_state(), fp, step)
+    state, _meta, step = ck.restore(run_dir, tr.abstract_state(), fp, step,
+                                    ck.learner_defaults(tr.lcfg))
     return tr, state, step
 
 

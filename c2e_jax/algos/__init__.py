@@ -21,25 +21,29 @@ from types import MappingProxyType
 from c2e_jax.algos.base import Learner
 
 # modules that define ALGOS entries, in the order `--help` lists them
-MODULES = ("c2e", "maac")
+MODULES = ("c2e", "maac", "value", "maddpg", "mad3pg")
 
 
 @dataclasses.dataclass(frozen=True)
 class Algo:
     """A named preset of a learner: ``config(**extra)`` = learner config with `overrides`
-    and then `extra` applied."""
+    and then `extra` applied. `train_overrides` are trainer fields (`TrainConfig`, e.g. the
+    update schedule) the preset changes unless the command line sets them."""
 
     name: str
     learner: Learner
     overrides: MappingProxyType
     help: str
+    train_overrides: MappingProxyType
 
     def __init__(self, name: str, learner: Learner, overrides: dict | None = None,
-                 help: str = ""):
+                 help: str = "", train_overrides: dict | None = None):
         object.__setattr__(self, "name", name)
         object.__setattr__(self, "learner", learner)
         object.__setattr__(self, "overrides", MappingProxyType(dict(overrides or {})))
         object.__setattr__(self, "help", help)
+        object.__setattr__(self, "train_overrides",
+                           MappingProxyType(dict(train_overrides or {})))
 
     @property
     def config_cls(self) -> type:

@@ -38,6 +38,13 @@ def manager(run_dir: str, keep: int = 3, read_only: bool = False) -> ocp.Checkpo
     return ocp.CheckpointManager(ckpt_dir(run_dir), options=opts, item_names=("state", "meta"))
 
 
+def learner_defaults(lcfg) -> dict:
+    """JSON form of the defaults of a learner config's class (see `restore`)."""
+    import dataclasses
+
+    return json.loads(json.dumps(dataclasses.asdict(type(lcfg)()), default=str))
+
+
 def fingerprint(cfg_dict: dict, learner_cfg: dict, env_spec) -> dict:
     """What must match for a checkpoint to be restorable into a program."""
     keys = ("env", "algo", "seeds", "seed", "n_envs", "episode_length", "steps_per_update",
@@ -85,11 +92,15 @@ def saved_capacity(run_dir: str, step: int | None = None) -> int | None:
         return None
 
 
-def restore(run_dir: str, abstract_state, expect_fp: dict, step: int | None = None):
+def restore(run_dir: str, abstract_state, expect_fp: dict, step: int | None = None,
+            learner_defaults: dict | None = None):
     """Restore (state, meta) of `step` (default: the latest).
 
     Raises CheckpointError when there is none, when it cannot be read, or when its
-    fingerprint (env, algo, K, sizes, ...) differs from `expect_fp`.
+    fingerprint (env, algo, K, sizes, ...) differs from `expect_fp`. A learner field that
+    the checkpoint's fingerprint lacks (a field added after it was written) counts as its
+    value in ``learner_defaults`` (JSON form of the config class's defaults), i.e. what the
+    code that wrote it did.
     """
     available = steps(run_dir)
     if not available:
@@ -113,6 +124,9 @@ def restore(run_dir: str, abstract_state, expect_fp: dict, step: int | None = No
         raise CheckpointError(f"resume: checkpoint {path} is corrupt or unreadable "
                               f"({type(e).__name__}: {_short(e)}){hint}") from None
     fp = meta.get("fingerprint") if isinstance(meta, dict) else None
+    if isinstance(fp, dict) and isinstance(fp.get("learner"), dict) and learner_defaults:
+        missing = {k: v for k, v in learner_defaults.items() if k not in fp["learner"]}
+        fp = {**fp, "learner": {**fp["learner"], **missing}}
     if fp != expect_fp:
         diff = _diff(fp or {}, expect_fp)
         raise CheckpointError(f"resume: checkpoint {path} is incompatible with this run "
@@ -120,6 +134,11 @@ def restore(run_dir: str, abstract_state, expect_fp: dict, step: int | None = No
     try:
         restored = mngr.restore(step, args=ocp.args.Composite(
             state=ocp.args.StandardRestore(abstract_state)))["state"]
+    except ValueError as e:
+        if "tree structures do not match" not in str(e):
+            raise CheckpointError(f"resume: checkpoint {path} is corrupt or does not match "
+                                  f"the program ({type(e).__name__}: {_short(e)}){hint}") from None
+        restored = _restore_older_layout(mngr, step, abstract_state, path, hint)
     except Exception as e:
         raise CheckpointError(f"resume: checkpoint {path} is corrupt or does not match the "
                               f"program ({type(e).__name__}: {_short(e)}){hint}") from None
@@ -129,6 +148,40 @@ def restore(run_dir: str, abstract_state, expect_fp: dict, step: int | None = No
     if not leaves_ok:
         raise CheckpointError(f"resume: checkpoint {path} has arrays of other shapes{hint}")
     return restored, meta, step
+
+
+def _restore_older_layout(mngr, step: int, abstract_state, path: str, hint: str):
+    """A checkpoint written before an optional (None by default) state field existed: restore
+    its arrays as nested dicts, add the missing empty fields, rebuild the state and place it
+    with the abstract state's shardings. Anything else missing is an error."""
+    import flax.serialization
+
+    raw = mngr.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore()))["state"]
+    target = flax.serialization.to_state_dict(abstract_state)
+
+    def fill(t, r, where):
+        if not isinstance(t, dict):
+            return r
+        if isinstance(r, list | tuple):  # sequences (optax states) come back as lists
+            r = {str(i): v for i, v in enumerate(r)}
+        if not t and r in (None, {}):
+            return t
+        if not isinstance(r, dict):
+            raise CheckpointError(f"resume: checkpoint {path} does not match the program "
+                                  f"(at {where}){hint}")
+        out = {}
+        for k, v in t.items():
+            if k in r:
+                out[k] = fill(v, r[k], f"{where}.{k}")
+            elif v is None or v == {}:
+                out[k] = v  # an optional field added after the checkpoint was written
+            else:
+                raise CheckpointError(f"resume: checkpoint {path} lacks {where}.{k}{hint}")
+        return out
+
+    state = flax.serialization.from_state_dict(abstract_state, fill(target, raw, "state"))
+    shardings = jax.tree.map(lambda a: a.sharding, abstract_state)
+    return jax.device_put(state, shardings)
 
 
 def _short(e: BaseException, n: int = 160) -> str:

@@ -261,6 +261,8 @@ def parse_args(argv: list[str], base: TrainConfig | None = None) -> TrainConfig:
         cfg = dataclasses.replace(base, **keep)
     else:
         entry = _entry(top.get("algo", TrainConfig.algo))
+        for k, v in entry.train_overrides.items():  # the preset's schedule, unless given
+            top.setdefault(k, v)
         algo_over, sweep = _parse_learner_keys(kv, entry)
         top["algo_overrides"] = tuple(sorted(algo_over.items()))
         top["sweep"] = tuple(sweep.items())
@@ -319,7 +321,9 @@ def help_text() -> str:
     reg = algos.registry()
     for name, entry in reg.items():
         over = json.dumps(dict(entry.overrides)) if entry.overrides else "{}"
-        lines.append(f"  {name:<16} [{entry.learner.name}] {entry.help}  {over}")
+        train_over = (f" trainer: {json.dumps(dict(entry.train_overrides))}"
+                      if entry.train_overrides else "")
+        lines.append(f"  {name:<16} [{entry.learner.name}] {entry.help}  {over}{train_over}")
     for learner in algos.learners():
         users = ", ".join(n for n, e in reg.items() if e.learner is learner)
         alias = aliases(learner.config_cls)

@@ -57,7 +57,9 @@ class TrainConfig:
     buffer_capacity: int = _f(
         0, "replay capacity in joint transitions per seed (0 = task preset; capped at the "
         "number of transitions the run makes)")
-    steps_per_update: int = _f(100, "transitions between update cycles (MAAC: 100)")
+    steps_per_update: int = _f(
+        100, "transitions between update cycles (MAAC: 100; <= n_envs: a cycle after every "
+        "environment step)")
     num_updates: int = _f(4, "gradient updates per cycle (MAAC: 4)")
     chunk_episodes: int = _f(120, "episodes per compiled chunk between logs/checkpoints")
     ckpt_every: int = _f(10, "write a checkpoint every this many chunks (and at the end)")

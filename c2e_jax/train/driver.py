@@ -171,10 +171,12 @@ def _restore(cfg: TrainConfig, tr, fp: dict, env, learner):
 
     saved_cap = ck.saved_capacity(cfg.out_dir, cfg.resume_step)
     if saved_cap is None or saved_cap == cfg.capacity:
-        return ck.restore(cfg.out_dir, tr.abstract_state(), fp, cfg.resume_step)
+        return ck.restore(cfg.out_dir, tr.abstract_state(), fp, cfg.resume_step,
+                          ck.learner_defaults(tr.lcfg))
     old = make_train(dataclasses.replace(cfg, buffer_capacity=saved_cap), env=env,
                      learner=learner, devices=list(tr.mesh.devices.flat))
-    state, meta, step = ck.restore(cfg.out_dir, old.abstract_state(), fp, cfg.resume_step)
+    state, meta, step = ck.restore(cfg.out_dir, old.abstract_state(), fp, cfg.resume_step,
+                                   ck.learner_defaults(tr.lcfg))
     t = int(state.t)
     if cfg.capacity < saved_cap or t > saved_cap:
         why = ("it would shrink the replay buffer" if cfg.capacity < saved_cap else

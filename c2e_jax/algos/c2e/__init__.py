@@ -23,7 +23,22 @@ def _algos() -> dict:
         ("c2e_maxmin", "maxmin", "C2E-MARL w/ Maxmin: min over all K target critics"),
         ("c2e_average", "average", "C2E-MARL w/ Average: mean over all K target critics"),
     ]
-    return {name: Algo(name, LEARNER, VARIANTS[v], help_) for name, v, help_ in entries}
+    algos = {name: Algo(name, LEARNER, VARIANTS[v], help_) for name, v, help_ in entries}
+    # coherent readings of the paper (docs/decisions.md, "Learner: readings of the paper")
+    algos["c2e_maac_schedule"] = Algo(
+        "c2e_maac_schedule", LEARNER, {},
+        "C2E-MARL on MAAC's schedule (4 updates per 100 transitions); = algo=c2e today")
+    algos["c2e_paper_literal"] = Algo(
+        "c2e_paper_literal", LEARNER, VARIANTS["paper_literal"],
+        "C2E-MARL as Algorithm 1 is written: one update per environment step (lines 5-10), "
+        "K actor and target steps per update (13-18), target policy in y (12), momentum "
+        "key encoder psi_bar (1), Bernoulli masks (14)",
+        train_overrides={"steps_per_update": 1, "num_updates": 1})
+    algos["c2e_paper_text"] = Algo(
+        "c2e_paper_text", LEARNER, VARIANTS["paper_text"],
+        "C2E-MARL as the text reads: a' ~ pi in y (Eq. 8), each member's batch resampled "
+        "with replacement (Section 4.2), dropout 0.1 (Section 5.6); MAAC's schedule")
+    return algos
 
 
 ALGOS = _algos()

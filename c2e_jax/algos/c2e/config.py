@@ -27,6 +27,9 @@ import dataclasses
 import math
 
 TARGET_MODES = ("random_min", "min", "mean")
+TARGET_POLICIES = ("target", "online")
+BOOTSTRAP_MODES = ("mask", "resample")
+CONTRASTIVE_KEYS = ("online", "momentum")
 
 
 # Named paper variants (Section 5.5 ablations, Table 3 targets, and MAAC's own update) as
@@ -41,6 +44,10 @@ VARIANTS: dict[str, dict] = {
     "maac": {"ensemble_size": 1, "num_candidates": 1, "contrastive_weight": 0.0,
              "dropout": 0.0, "bootstrap_prob": 1.0, "bootstrap_masks": False,
              "entropy_in_discount": False},
+    # readings of the paper (the update schedule of paper_literal is a trainer preset)
+    "paper_literal": {"nested_updates": True, "target_policy": "target",
+                      "contrastive_key": "momentum", "bootstrap_mode": "mask"},
+    "paper_text": {"target_policy": "online", "bootstrap_mode": "resample", "dropout": 0.1},
 }
 
 
@@ -64,6 +71,15 @@ FIELD_HELP = {
     "norm_eps": "epsilon of the input normalisation",
     "norm_momentum": "momentum of the rollout policies' running input statistics",
     "scale_shared_grads": "scale the shared critic gradients by 1/N (MAAC)",
+    "target_policy": "a' of the target: 'target' = pi_bar (Algorithm 1, MAAC) | 'online' = pi "
+                     "(Eq. 8)",
+    "bootstrap_mode": "'mask' = Bernoulli masks (Alg. 1 line 14) | 'resample' = each member's "
+                      "batch drawn with replacement (Section 4.2)",
+    "nested_updates": "K actor steps and K Polyak steps per update (Alg. 1 lines 13-18 "
+                      "literally)",
+    "contrastive_key": "InfoNCE positives from the 'online' encoder (2nd dropout mask) | a "
+                       "'momentum' copy psi_bar (Alg. 1 line 1)",
+    "key_tau": "keep factor of the momentum key encoder (contrastive_key=momentum)",
 }
 
 
@@ -90,6 +106,19 @@ class C2EConfig:
       entropy_in_discount: True = paper Eq. 8 ``y = r + g (Q - a log pi)``;
         False = MAAC ``y = r + g Q - a log pi``.
       bootstrap_masks: False skips drawing masks (equivalent to bootstrap_prob=1).
+    Readings of the paper where it can be read more than one way (docs/decisions.md):
+      target_policy: "target" = a' ~ the target policy pi_bar (Algorithm 1 line 12, MAAC);
+        "online" = a' ~ the current policy pi (Eq. 8 as written).
+      bootstrap_mode: "mask" = Bernoulli(bootstrap_prob) masks m_kb on the shared batch
+        (Algorithm 1 line 14); "resample" = each member's batch resampled with replacement
+        (the text of Section 4.2), as multinomial counts over the shared batch.
+      nested_updates: True = Algorithm 1 lines 13-18 read literally: the actor step and the
+        target update sit inside the loop over the K members, so each update makes K actor
+        steps and K Polyak steps (effective target rate 1 - tau^K).
+      contrastive_key: "online" = both InfoNCE views from the online encoder (two dropout
+        masks, SimCSE); "momentum" = the positive (key) view from a momentum copy psi_bar of
+        the encoder (Algorithm 1 line 1, MoCo/CURL), updated with keep factor ``key_tau``.
+      key_tau: keep factor of the momentum key encoder.
     Continuous defaults (copied into `HParams`, which is what the update uses):
       actor_lr, critic_lr, dropout, gamma, tau, alpha (= 1 / reward_scale),
       contrastive_weight, contrastive_temperature, bootstrap_prob.
@@ -110,6 +139,12 @@ class C2EConfig:
     contrastive_batch: int | None = None
     entropy_in_discount: bool = True
     bootstrap_masks: bool = True
+    # readings of the paper
+    target_policy: str = "target"
+    bootstrap_mode: str = "mask"
+    nested_updates: bool = False
+    contrastive_key: str = "online"
+    key_tau: float = 0.995
     # continuous defaults of HParams
     actor_lr: float = 1e-3
     critic_lr: float = 1e-3
@@ -167,13 +202,21 @@ class C2EConfig:
                 f"C2EConfig.contrastive_batch must be None or an int >= 2, "
                 f"got {self.contrastive_batch!r}"
             )
-        for name in ("entropy_in_discount", "bootstrap_masks", "scale_shared_grads"):
+        for name, choices in (("target_policy", TARGET_POLICIES),
+                              ("bootstrap_mode", BOOTSTRAP_MODES),
+                              ("contrastive_key", CONTRASTIVE_KEYS)):
+            if getattr(self, name) not in choices:
+                raise ValueError(f"C2EConfig.{name} must be one of {choices}, got "
+                                 f"{getattr(self, name)!r}")
+        for name in ("entropy_in_discount", "bootstrap_masks", "scale_shared_grads",
+                     "nested_updates"):
             if not isinstance(getattr(self, name), bool):
                 raise TypeError(f"C2EConfig.{name} must be a bool, got {getattr(self, name)!r}")
         for name in ("actor_lr", "critic_lr", "gamma", "tau", "alpha", "contrastive_weight",
                      "contrastive_temperature", "bootstrap_prob", "dropout",
                      "critic_weight_decay", "critic_clip_per_agent", "policy_clip",
-                     "attention_reg", "logit_reg", "leaky_slope", "norm_eps", "norm_momentum"):
+                     "attention_reg", "logit_reg", "leaky_slope", "norm_eps", "norm_momentum",
+                     "key_tau"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
                 raise ValueError(f"C2EConfig.{name} must be a finite number, got {v!r}")
@@ -185,6 +228,8 @@ class C2EConfig:
         for name in ("critic_clip_per_agent", "policy_clip", "norm_eps"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"C2EConfig.{name} must be > 0, got {getattr(self, name)}")
+        if not 0.0 <= self.key_tau <= 1.0:
+            raise ValueError(f"C2EConfig.key_tau must be in [0, 1], got {self.key_tau}")
         if not 0.0 < self.norm_momentum <= 1.0:
             raise ValueError(f"C2EConfig.norm_momentum must be in (0, 1], got {self.norm_momentum}")
 

@@ -103,6 +103,8 @@ class LearnerState:
       normalisation (MAAC BatchNorm eval mode; updated with momentum 0.1 in policy updates).
     step: int32 number of updates done. hparams: `HParams`.
     cfg, spec: static `C2EConfig` and `EnvSpec` (not pytree leaves).
+    key_critic_params: the momentum key encoder psi_bar (a copy of the critic members, of
+      which only the encoder parts are used) with ``contrastive_key="momentum"``, else None.
     """
 
     actor_params: dict
@@ -117,6 +119,7 @@ class LearnerState:
     hparams: HParams
     cfg: C2EConfig = flax.struct.field(pytree_node=False)
     spec: EnvSpec = flax.struct.field(pytree_node=False)
+    key_critic_params: dict | None = None
 
     @property
     def nce_W(self):
@@ -189,7 +192,12 @@ def _init_jit(key: jax.Array, cfg: C2EConfig, env_spec: EnvSpec, hp: HParams) ->
         hparams=hp,
         cfg=cfg,
         spec=env_spec,
+        key_critic_params=critic_params if _momentum_key(cfg) else None,
     )
+
+
+def _momentum_key(cfg: C2EConfig) -> bool:
+    return cfg.use_contrastive and cfg.contrastive_key == "momentum"
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -219,18 +227,21 @@ def _scale_shared(grads: dict, scale: float) -> dict:
 
 
 def contrastive_term(critic_params: dict, x_sa: jax.Array, z_anchor: jax.Array,
-                     seed: jax.Array, hp: HParams, cfg: C2EConfig, spec: EnvSpec):
+                     seed: jax.Array, hp: HParams, cfg: C2EConfig, spec: EnvSpec,
+                     key_params: dict | None = None):
     """InfoNCE of every member and agent (Eq. 9, Algorithm 2).
 
     The anchors ``z_anchor`` [K, N, B, 2H] come from the critic's own forward pass (first dropout
-    mask); the positives are a second pass of the same encoder on the same input with an
-    independent mask (``seed``). Only the first ``cfg.contrastive_batch`` samples (default all)
-    act as anchors, positives and in-batch negatives.
+    mask); the positives are a second pass of the encoder on the same input with an independent
+    mask (``seed``): the online encoder itself, or with ``key_params`` the momentum key encoder
+    psi_bar (no gradient). Only the first ``cfg.contrastive_batch`` samples (default all) act as
+    anchors, positives and in-batch negatives. W always comes from ``critic_params``.
     Returns (loss [K, N], top-1 accuracy [K, N]).
     """
     b = x_sa.shape[1]
     bc = min(cfg.contrastive_batch or b, b)
-    z_pos, _ = fused_encode(critic_params, x_sa[:, :bc], spec, cfg.attention_heads,
+    enc = critic_params if key_params is None else jax.lax.stop_gradient(key_params)
+    z_pos, _ = fused_encode(enc, x_sa[:, :bc], spec, cfg.attention_heads,
                             cfg.leaky_slope, seed, hp.dropout)
     logits, pos = fused_similarity(critic_params, z_anchor[:, :, :bc], z_pos,
                                    hp.contrastive_temperature)
@@ -238,7 +249,8 @@ def contrastive_term(critic_params: dict, x_sa: jax.Array, z_anchor: jax.Array,
 
 
 def critic_objective(critic_params: dict, x_sa: jax.Array, act_onehot: jax.Array, y: jax.Array,
-                     masks: jax.Array, seeds, hp: HParams, cfg: C2EConfig, spec: EnvSpec):
+                     masks: jax.Array, seeds, hp: HParams, cfg: C2EConfig, spec: EnvSpec,
+                     key_params: dict | None = None):
     """Summed critic-side loss of all members (differentiated once per update).
 
     sum_k sum_i [ masked TD MSE_ki + attention_reg * reg_ki + w_cl * InfoNCE_ki ].
@@ -248,7 +260,8 @@ def critic_objective(critic_params: dict, x_sa: jax.Array, act_onehot: jax.Array
 
     Args:
       x_sa: [N, B, D+A] batch-normalised critic input; act_onehot: [N, B, A]; y: [N, B] target;
-      masks: [K, B] bootstrap masks; seeds: (anchor dropout seed, positive dropout seed).
+      masks: [K, B] bootstrap masks (or resampling counts); seeds: (anchor dropout seed,
+      positive dropout seed); key_params: the momentum key encoder, or None (online).
     Returns: (total, aux dict with q [K, N, B], td [K, N], reg [K, N] and, if enabled,
       nce [K, N], acc [K, N]).
     """
@@ -259,7 +272,8 @@ def critic_objective(critic_params: dict, x_sa: jax.Array, act_onehot: jax.Array
     total = jnp.sum(td) + cfg.attention_reg * jnp.sum(reg)
     aux = {"q": q, "td": td, "reg": reg}
     if cfg.use_contrastive:
-        nce, acc = contrastive_term(critic_params, x_sa, z, seeds[1], hp, cfg, spec)
+        nce, acc = contrastive_term(critic_params, x_sa, z, seeds[1], hp, cfg, spec,
+                                    key_params)
         total = total + hp.contrastive_weight * jnp.sum(nce)
         aux.update(nce=nce, acc=acc)
     return total, aux
@@ -268,16 +282,59 @@ def critic_objective(critic_params: dict, x_sa: jax.Array, act_onehot: jax.Array
 # ----------------------------------------------------------------------------- update
 
 
+def _actor_step(pol, critic_params, x_obs, gumbel, hp: HParams, cfg: C2EConfig, spec: EnvSpec):
+    """One SAC actor step of every agent on the mean of the critic members (Eq. 6 with MAAC's
+    baseline, spec 5.7) and the running-statistics update of the actors' input normalisation.
+
+    pol: (actor params, actor optimiser state, running mean [N, D], running var [N, D]);
+    x_obs: (obs [N, B, D], batch-normalised obs, batch mean [N, D], biased batch var [N, D]);
+    gumbel: [N, B, A] noise of the sampled actions a_hat ~ pi.
+    Returns (new pol, aux dict of [N] per-agent loss, entropy and pre-clip grad norms).
+    """
+    actor = make_actor(cfg, spec)
+    obs, xo, bmean, bvar = x_obs
+    b = obs.shape[1]
+    params, opt_state, norm_mean, norm_var = pol
+    dt = xo.dtype
+    (logits, raw), actor_vjp = jax.vjp(lambda p: actor.apply({"params": p}, xo), params)
+    a_pol = jnp.argmax(gumbel + logits, axis=-1)  # a_hat ~ pi(. | o)
+    a_pol_oh = jax.nn.one_hot(a_pol, spec.max_action_dim, dtype=dt)
+    q_pol_all, _, _ = fused_ensemble(critic_params,
+                                     critic_inputs(obs, a_pol_oh, spec, cfg.norm_eps),
+                                     spec, cfg.attention_heads, cfg.leaky_slope)
+    q_pol = jnp.mean(q_pol_all, axis=0)  # [N, B, A]
+    am = action_mask(spec)
+    (_, p_aux), g_logits = jax.value_and_grad(
+        lambda lg, rw: losses.policy_loss(lg, rw, a_pol_oh, q_pol, am, hp.alpha, cfg.logit_reg),
+        argnums=(0, 1), has_aux=True)(logits, raw)
+    (a_grads,) = actor_vjp(g_logits)
+    a_grads, a_norms = losses.clip_by_leading_axis_norm(a_grads, cfg.policy_clip)
+    params, opt_state = base.adam_step(_actor_tx(), a_grads, opt_state, params, hp.actor_lr)
+    mom = cfg.norm_momentum
+    norm_mean = (1 - mom) * norm_mean + mom * bmean
+    norm_var = (1 - mom) * norm_var + mom * bvar * (b / (b - 1))  # unbiased, as torch BN
+    return (params, opt_state, norm_mean, norm_var), {**p_aux, "grad_norms": a_norms}
+
+
+def _soft_targets(targets, actor_params, critic_params, tau):
+    """Polyak step of (target actors, target critics) toward the online networks."""
+    return (losses.soft_update(targets[0], actor_params, tau),
+            losses.soft_update(targets[1], critic_params, tau))
+
+
 @flax.struct.dataclass
 class UpdateDraws:
     """Every random draw of one `update_step` (the seam that lets a test inject them).
 
     next_gumbel:    [N, B, A] Gumbel noise of the target actions, a' = argmax(logits' + g).
     candidates:     [K, N] bool, C_i of Eq. 8 (all True unless target_mode="random_min").
-    masks:          [K, B] bootstrap masks (all ones for K = 1 or bootstrap_masks=False).
+    masks:          [K, B] bootstrap masks (all ones for K = 1 or bootstrap_masks=False), or
+                    with bootstrap_mode="resample" the multinomial counts of each member's
+                    resampled batch (each row sums to B).
     dropout_anchor, dropout_positive: uint32 [2] seeds of the two InfoNCE dropout views
                     (`c2e_jax.nets.common.hash_uniform`); the anchor view is the TD pass.
-    policy_gumbel:  [N, B, A] Gumbel noise of the policy-update actions a_hat ~ pi.
+    policy_gumbel:  [N, B, A] Gumbel noise of the policy-update actions a_hat ~ pi; with
+                    nested_updates [K, N, B, A], one draw per actor step.
     """
 
     next_gumbel: jax.Array
@@ -299,13 +356,18 @@ def sample_draws(key: jax.Array, cfg: C2EConfig, spec: EnvSpec, batch_size: int,
             if cfg.target_mode == "random_min" else jnp.ones((k_ens, n), bool))
     # Bootstrap masks only diversify an ensemble: a single critic (K = 1, "w/o En") keeps
     # its whole batch (docs/decisions.md).
-    masks = (losses.bootstrap_masks(k_boot, k_ens, batch_size, bootstrap_prob)
-             if cfg.bootstrap_masks and k_ens > 1 else jnp.ones((k_ens, batch_size), dtype))
+    if not (cfg.bootstrap_masks and k_ens > 1):
+        masks = jnp.ones((k_ens, batch_size), dtype)
+    elif cfg.bootstrap_mode == "resample":
+        masks = losses.bootstrap_resample_counts(k_boot, k_ens, batch_size).astype(dtype)
+    else:
+        masks = losses.bootstrap_masks(k_boot, k_ens, batch_size, bootstrap_prob)
     shape = (n, batch_size, a_dim)
+    pol_shape = (k_ens,) + shape if cfg.nested_updates else shape
     return UpdateDraws(next_gumbel=jax.random.gumbel(k_next, shape, dtype), candidates=cand,
                        masks=masks, dropout_anchor=dropout_seed(k_d1),
                        dropout_positive=dropout_seed(k_d2),
-                       policy_gumbel=jax.random.gumbel(k_pol, shape, dtype))
+                       policy_gumbel=jax.random.gumbel(k_pol, pol_shape, dtype))
 
 
 def update_step(state: LearnerState, batch: Batch, key: jax.Array):
@@ -340,9 +402,9 @@ def update_with_draws(state: LearnerState, batch: Batch, draws: UpdateDraws):
     """`update_step` with its random draws given (see `UpdateDraws`). Runs in the dtype of the
     state's parameters (float32 in training; float64 in the reference test)."""
     cfg, spec, hp = state.cfg, state.spec, state.hparams
-    b = _check_batch(batch, spec)
+    _check_batch(batch, spec)
     n, a_dim = spec.num_agents, spec.max_action_dim
-    om, am = obs_mask(spec), action_mask(spec)
+    om = obs_mask(spec)
     actor = make_actor(cfg, spec)
     heads, slope = cfg.attention_heads, cfg.leaky_slope
     dt = _param_dtype(state)
@@ -356,8 +418,10 @@ def update_with_draws(state: LearnerState, batch: Batch, draws: UpdateDraws):
 
     # ---- target: a' ~ target policy (batch-stat normalisation of o'), Eq. 8
     xn, _, _ = batch_norm(next_obs, om, cfg.norm_eps)
-    next_logits, _ = actor.apply({"params": state.target_actor_params}, xn)
-    a_next = jnp.argmax(draws.next_gumbel + next_logits, axis=-1)  # a' ~ pi_bar(. | o')
+    next_params = (state.target_actor_params if cfg.target_policy == "target"
+                   else state.actor_params)
+    next_logits, _ = actor.apply({"params": next_params}, xn)
+    a_next = jnp.argmax(draws.next_gumbel + next_logits, axis=-1)  # a' ~ pi_bar (or pi)
     a_next_oh = jax.nn.one_hot(a_next, a_dim, dtype=dt)
     logp_next = jnp.sum(jax.nn.log_softmax(next_logits, axis=-1) * a_next_oh, axis=-1)
     q_next_all, _, _ = fused_ensemble(state.target_critic_params,
@@ -375,47 +439,46 @@ def update_with_draws(state: LearnerState, batch: Batch, draws: UpdateDraws):
 
     seeds = (draws.dropout_anchor, draws.dropout_positive)
     c_grads, c_aux = jax.grad(critic_objective, has_aux=True)(
-        state.critic_params, x_sa, act_oh, y, masks, seeds, hp, cfg, spec)
+        state.critic_params, x_sa, act_oh, y, masks, seeds, hp, cfg, spec,
+        state.key_critic_params)
     if cfg.scale_shared_grads:
         c_grads = _scale_shared(c_grads, 1.0 / n)
     c_grads, c_norms = losses.clip_by_leading_axis_norm(c_grads, cfg.critic_clip_per_agent * n)
     critic_params, critic_opt = base.adam_step(_critic_tx(cfg), c_grads, state.critic_opt_state,
                                            state.critic_params, hp.critic_lr)
 
-    # ---- actors on the mean of the updated critics (Eq. 6, MAAC baseline)
+    # ---- actors on the mean of the updated critics (Eq. 6, MAAC baseline), then targets
     xo, bmean, bvar = batch_norm(obs, om, cfg.norm_eps)
-    (logits, raw), actor_vjp = jax.vjp(
-        lambda p: actor.apply({"params": p}, xo), state.actor_params)
-    a_pol = jnp.argmax(draws.policy_gumbel + logits, axis=-1)  # a_hat ~ pi(. | o)
-    a_pol_oh = jax.nn.one_hot(a_pol, a_dim, dtype=dt)
-    q_pol_all, _, _ = fused_ensemble(critic_params,
-                                     critic_inputs(obs, a_pol_oh, spec, cfg.norm_eps),
-                                     spec, heads, slope)
-    q_pol = jnp.mean(q_pol_all, axis=0)  # [N, B, A]
-    (p_loss, p_aux), g_logits = jax.value_and_grad(
-        lambda lg, rw: losses.policy_loss(lg, rw, a_pol_oh, q_pol, am, hp.alpha, cfg.logit_reg),
-        argnums=(0, 1), has_aux=True)(logits, raw)
-    (a_grads,) = actor_vjp(g_logits)
-    a_grads, a_norms = losses.clip_by_leading_axis_norm(a_grads, cfg.policy_clip)
-    actor_params, actor_opt = base.adam_step(_actor_tx(), a_grads, state.actor_opt_state,
-                                         state.actor_params, hp.actor_lr)
-    mom = cfg.norm_momentum
-    norm_mean = (1 - mom) * state.actor_norm_mean + mom * bmean
-    norm_var = (1 - mom) * state.actor_norm_var + mom * bvar * (b / (b - 1))
+    x_obs = (obs, xo, bmean, bvar)
+    pol = (state.actor_params, state.actor_opt_state, state.actor_norm_mean,
+           state.actor_norm_var)
+    targets = (state.target_actor_params, state.target_critic_params)
+    if not cfg.nested_updates:
+        pol, p_aux = _actor_step(pol, critic_params, x_obs, draws.policy_gumbel, hp, cfg, spec)
+        targets = _soft_targets(targets, pol[0], critic_params, hp.tau)
+    else:  # Algorithm 1 lines 13-18 read literally: K (actor step, Polyak step) pairs
+        def nested(carry, gumbel):
+            pol, targets = carry
+            pol, aux = _actor_step(pol, critic_params, x_obs, gumbel, hp, cfg, spec)
+            return (pol, _soft_targets(targets, pol[0], critic_params, hp.tau)), aux
 
-    # ---- targets
+        (pol, targets), p_aux = jax.lax.scan(nested, (pol, targets), draws.policy_gumbel)
+    actor_params, actor_opt, norm_mean, norm_var = pol
     new_state = state.replace(
         actor_params=actor_params,
         critic_params=critic_params,
-        target_actor_params=losses.soft_update(state.target_actor_params, actor_params, hp.tau),
-        target_critic_params=losses.soft_update(state.target_critic_params, critic_params,
-                                                hp.tau),
+        target_actor_params=targets[0],
+        target_critic_params=targets[1],
         actor_opt_state=actor_opt,
         critic_opt_state=critic_opt,
         actor_norm_mean=norm_mean,
         actor_norm_var=norm_var,
         step=state.step + 1,
     )
+    if _momentum_key(cfg):
+        new_state = new_state.replace(key_critic_params=losses.soft_update(
+            state.key_critic_params, critic_params, cfg.key_tau))
+    a_norms = p_aux["grad_norms"]
     q = c_aux["q"]
     zero = jnp.zeros((), dt)
     metrics = {

@@ -83,6 +83,16 @@ def bootstrap_masks(key: jax.Array, num_members: int, batch: int, prob) -> jax.A
     return jax.random.bernoulli(key, prob, (num_members, batch)).astype(jnp.float32)
 
 
+def bootstrap_resample_counts(key: jax.Array, num_members: int, batch: int) -> jax.Array:
+    """Each member's bootstrap resample of the shared batch, drawn with replacement, as counts:
+    c_kb = how often sample b is in member k's resample, [K, B] int32 (rows sum to B).
+
+    A member's TD loss sum_b c_kb (q_b - y_b)^2 / B is then its loss on the resampled batch
+    (the batch statistics of the input normalisation stay those of the shared batch)."""
+    idx = jax.random.randint(key, (num_members, batch), 0, batch)
+    return jax.vmap(lambda i: jnp.bincount(i, length=batch))(idx).astype(jnp.int32)
+
+
 def masked_td_loss(q: jax.Array, y: jax.Array, masks: jax.Array) -> jax.Array:
     """Each member's squared TD error, normalised by its own mask sum.
 
