@@ -167,3 +167,37 @@ def test_nonfinite_run_stops_with_one_line_error_and_keeps_the_last_checkpoint(t
                if np.issubdtype(np.asarray(x).dtype, np.floating))
     summary = __import__("json").load(open(tmp_path / "summary.json"))
     assert summary["diverged"] == err[0].removeprefix("error: ")
+
+
+def test_checkpoint_written_before_an_optional_field_existed_restores(tmp_path):
+    """A checkpoint whose learner state lacks a field added later with a None default (here
+    C2E's `key_critic_params`, and a fingerprint without the newer config fields) restores
+    into today's program, leaf for leaf."""
+    import json
+
+    import flax.serialization
+    import jax
+
+    cfg = parse_args(["env=co_comm", "episode_length=10", "n_envs=4", "episodes=24",
+                      "algo.actor_hidden=[8]", "algo.encoder_hidden=8", "algo.critic_hidden=8",
+                      "algo.attention_heads=2", "algo.ensemble_size=2", "algo.batch_size=64",
+                      f"out={tmp_path}"])
+    from c2e_jax.train.trainer import make_train
+
+    tr = make_train(cfg)
+    state = tr.init()
+    old = flax.serialization.to_state_dict(state)
+    del old["runs"]["learner"]["key_critic_params"]
+    fp = ck.fingerprint(cfg.to_dict(), json.loads(json.dumps(dataclasses.asdict(tr.lcfg))),
+                        tr.spec)
+    old_fp = {**fp, "learner": {k: v for k, v in fp["learner"].items()
+                                if k not in ("nested_updates", "target_policy")}}
+    mngr = ck.manager(str(tmp_path))
+    ck.save(mngr, 0, old, {"fingerprint": old_fp, "rows": [], "wall_s": 0.0})
+    mngr.close()
+    with pytest.raises(ck.CheckpointError, match="incompatible"):  # without the defaults
+        ck.restore(str(tmp_path), tr.abstract_state(), fp)
+    restored, _, _ = ck.restore(str(tmp_path), tr.abstract_state(), fp,
+                                learner_defaults=ck.learner_defaults(tr.lcfg))
+    assert restored.runs.learner.key_critic_params is None
+    assert trainer_checks.leaves_equal(restored, jax.device_get(state))
