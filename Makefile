@@ -7,7 +7,7 @@ ENV     ?= co_comm
 EPISODES ?= 3000
 SEEDS   ?= 5
 
-.PHONY: install test lint bench train sweep clean
+.PHONY: install test test-portable lint bench train sweep clean table2 table3 fig5 fig6 fig7 report
 
 $(STAMP): pyproject.toml
 	test -x $(VPY) || $(PY) -m venv $(VENV)
@@ -19,6 +19,12 @@ install: $(STAMP)
 
 test: $(STAMP)
 	$(VPY) -m pytest tests
+
+# the whole suite twice more with XLA's CPU code generation capped at AVX2 and at SSE4.2:
+# results must not depend on the instruction set (tolerances that hold on any x86-64 CPU)
+test-portable: $(STAMP)
+	XLA_FLAGS="$(XLA_FLAGS) --xla_cpu_max_isa=AVX2" $(VPY) -m pytest tests
+	XLA_FLAGS="$(XLA_FLAGS) --xla_cpu_max_isa=SSE4_2" $(VPY) -m pytest tests
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
@@ -34,3 +40,27 @@ sweep: $(STAMP)
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache
+
+# ---- the paper's experiments as resumable campaigns (docs/experiments.md) ------------------
+# make table2 BUDGET=cpu; make report; re-running a target resumes / skips finished cells.
+BUDGET   ?= cpu
+CAMPAIGN ?= runs/campaign_$(BUDGET)
+EXP_ARGS ?=
+
+table2: $(STAMP)
+	$(VPY) -m experiments.run table2 budget=$(BUDGET) out=$(CAMPAIGN) $(EXP_ARGS)
+
+table3: $(STAMP)
+	$(VPY) -m experiments.run table3 budget=$(BUDGET) out=$(CAMPAIGN) $(EXP_ARGS)
+
+fig5: $(STAMP)
+	$(VPY) -m experiments.run fig5 budget=$(BUDGET) out=$(CAMPAIGN) $(EXP_ARGS)
+
+fig6: $(STAMP)
+	$(VPY) -m experiments.run fig6 budget=$(BUDGET) out=$(CAMPAIGN) $(EXP_ARGS)
+
+fig7: $(STAMP)
+	$(VPY) -m experiments.run fig7 budget=$(BUDGET) out=$(CAMPAIGN) $(EXP_ARGS)
+
+report: $(STAMP)
+	$(VPY) -m experiments.report $(CAMPAIGN)
