@@ -12,7 +12,7 @@ SEEDS   ?= 5
 $(STAMP): pyproject.toml
 	test -x $(VPY) || $(PY) -m venv $(VENV)
 	$(VPY) -m pip install -q --upgrade pip
-	$(VPY) -m pip install -q -e ".[dev,bench]"
+	$(VPY) -m pip install -q -e ".[dev,bench,tensorboard]"
 	touch $(STAMP)
 
 install: $(STAMP)

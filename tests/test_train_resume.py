@@ -201,3 +201,24 @@ def test_checkpoint_written_before_an_optional_field_existed_restores(tmp_path):
                                 learner_defaults=ck.learner_defaults(tr.lcfg))
     assert restored.runs.learner.key_critic_params is None
     assert trainer_checks.leaves_equal(restored, jax.device_get(state))
+
+
+def test_log_tensorboard_writes_the_metric_rows(tmp_path):
+    """``log=tensorboard``: every metrics.csv value is a TensorBoard scalar of its seed's run,
+    at step = episode; a resumed run appends without duplicating episodes."""
+    from c2e_jax.train import outputs, tblog
+
+    argv = ["env=co_comm", "episodes=48", "chunk_episodes=12", "algo.batch_size=256",
+            "seeds=2", "progress=false", "log=tensorboard", f"out={tmp_path}"]
+    driver.train(parse_args(argv), learner=FAKE, quiet=True, max_chunks=2)
+    cfg, resume = driver.resolve([f"resume={tmp_path}"])
+    assert resume and cfg.log == "tensorboard"
+    driver.train(cfg, resume=True, learner=FAKE, quiet=True)
+    got = tblog.read_scalars(str(tmp_path / "tensorboard"))
+    rows = outputs.read_csv(str(tmp_path / "metrics.csv"))
+    assert set(got) == {"seed_0", "seed_1"}
+    for seed in (0, 1):
+        want = [(r["episode"], r["reward_per_step"]) for r in rows if r["seed"] == seed]
+        have = got[f"seed_{seed}"]["reward_per_step"]
+        assert [s for s, _ in have] == [e for e, _ in want] == [12, 24, 36, 48]
+        np.testing.assert_allclose([v for _, v in have], [v for _, v in want], rtol=1e-6)

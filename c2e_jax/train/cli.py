@@ -158,7 +158,7 @@ def _split(argv: list[str]) -> dict[str, str]:
 
 
 TOP_FIELDS = {f.name: f for f in dataclasses.fields(TrainConfig) if not f.metadata.get("hidden")}
-RESUME_OVERRIDABLE = ("episodes", "progress", "ckpt_every", "keep_checkpoints",
+RESUME_OVERRIDABLE = ("episodes", "progress", "log", "ckpt_every", "keep_checkpoints",
                       "max_memory_fraction", "resume_step", "devices", "distributed",
                       "coordinator", "num_processes", "process_id")
 
@@ -289,6 +289,8 @@ def validate(cfg: TrainConfig) -> None:
         raise ConfigError(f"seed={cfg.seed}: must be >= 0")
     if not 0.0 < cfg.max_memory_fraction <= 1.0:
         raise ConfigError(f"max_memory_fraction={cfg.max_memory_fraction}: must be in (0, 1]")
+    if cfg.log not in ("csv", "tensorboard"):
+        raise ConfigError(f"log={cfg.log!r}: expected csv or tensorboard")
     if cfg.devices != "all" and not (cfg.devices.isdigit() and int(cfg.devices) >= 1):
         raise ConfigError(f"devices={cfg.devices!r}: expected 'all' or a positive int")
     if cfg.coordinator and cfg.coordinator.rpartition(":")[2].isdigit() is False:

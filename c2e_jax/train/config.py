@@ -65,6 +65,8 @@ class TrainConfig:
     ckpt_every: int = _f(10, "write a checkpoint every this many chunks (and at the end)")
     keep_checkpoints: int = _f(3, "how many of the latest checkpoints are kept")
     progress: bool = _f(True, "draw the progress bar on stderr")
+    log: str = _f("csv", "metric logs: 'csv' (metrics.csv) | 'tensorboard' (also TensorBoard "
+                  "event files in OUT/tensorboard, one run per seed)")
     max_memory_fraction: float = _f(
         0.8, "refuse to start when a device's runs need more than this fraction of its memory "
         "(host RAM on CPU)")

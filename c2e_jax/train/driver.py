@@ -254,6 +254,13 @@ def train(cfg: TrainConfig, resume: bool = False, env=None, learner=None,
         raise ConfigError(f"episodes={cfg.total_episodes}: the checkpoint is already at "
                           f"episode {it * cfg.n_envs}")
     chunk_iters = max(1, cfg.chunk_episodes // cfg.n_envs)
+    tb = None
+    if writer and cfg.log == "tensorboard":
+        from c2e_jax.train.tblog import TensorBoardLogger
+
+        # purge_step hides what a killed run logged after its last checkpoint
+        tb = TensorBoardLogger(os.path.join(out, "tensorboard"),
+                               purge_step=it * cfg.n_envs + 1 if resume else None)
     prog = Progress(n_iters * cfg.n_envs, it * cfg.n_envs, cfg.progress and not quiet)
 
     stop = {"flag": False}
@@ -298,6 +305,8 @@ def train(cfg: TrainConfig, resume: bool = False, env=None, learner=None,
             rows += new
             if writer:
                 outputs.append_csv(csv_path, new, cols)
+            if tb is not None:
+                tb.write_rows(new)
             it += n
             chunks += 1
             last = [r["reward_per_step"] for r in new[-cfg.num_runs:]]
@@ -314,6 +323,8 @@ def train(cfg: TrainConfig, resume: bool = False, env=None, learner=None,
         if old_handler is not None:
             signal.signal(signal.SIGINT, old_handler)
         mngr.close()
+        if tb is not None:
+            tb.close()
 
     summary = outputs.summarize(rows, seeds, points)
     summary.update({"env": cfg.env, "algo": cfg.algo, "episodes_done": it * cfg.n_envs,
