@@ -11,6 +11,16 @@ share of update cycles: 3 per iteration at T = 25, 12 at T = 100). Keys:
                                         in which all 5 seeds play (/5 = per seed-episode)
   train.<task>.K5.peak_fraction         analytic update FLOPs x updates / wall / matmul peak
   train.<task>.K5.updates_per_episode   gradient updates per episode in the timed chunk
+  train.<task>.<algo>.s_per_episode     every registered baseline (maac, maddpg, mad3pg, iql,
+                                        vdn, qmix, mmd_mix), 1 seed, registry defaults
+  train.<task>.<algo>.peak_fraction     the same FLOP-based fraction, for learners that
+                                        give analytic FLOPs
+  train.<task>.<algo>.ratio_vs_K1       s_per_episode / K1's, measured in the same run
+  train.<task>.K5.devices4.s_per_episode  4 seeds over 4 forced CPU devices (a subprocess
+                                        with --xla_force_host_platform_device_count=4)
+  train.<task>.K5.seeds4.s_per_episode  the same 4 seeds on 1 device, same subprocess
+  train.<task>.K5.devices4.overhead     devices4 / seeds4: the cost of sharding at equal
+                                        total work (no speed-up is expected on 2 cores)
   train.peak_gflops                     dense float32 matmul peak measured in this run
 
 The analytic FLOPs come from `experiments.bench_update.update_flops` (matmuls only, backward
@@ -18,24 +28,38 @@ The analytic FLOPs come from `experiments.bench_update.update_flops` (matmuls on
 update's own efficiency. The replay capacity is fixed at 200k here (memory; the capacity
 only changes the per-cycle reward-statistics scan).
 
-Run alone: ``python -m experiments.bench_train [tasks=rover_tower] [variants=K5,K1,K5.seeds5]
-[extra key=value for c2e_jax.train ...]``; progress goes to stderr.
+Run alone: ``python -m experiments.bench_train [tasks=rover_tower] [variants=K5,K1,maddpg]
+[devices=rover_tower|none] [extra key=value for c2e_jax.train ...]``; progress goes to stderr.
 """
 
 from __future__ import annotations
 
 import json
+import os
+import subprocess
 import sys
 import time
 
 import jax
+
+from experiments.bench_update import BASELINES, registry_name
 
 TASKS = ("co_comm", "rover_tower", "co_tc")
 VARIANTS = {
     "K5": ["algo=c2e", "seeds=1"],
     "K1": ["algo=c2e_no_en_cl", "seeds=1"],
     "K5.seeds5": ["algo=c2e", "seeds=5"],
+    **{b: [f"algo={b}", "seeds=1"] for b in BASELINES},
+    "K5.seeds4": ["algo=c2e", "seeds=4", "devices=1"],
+    "K5.devices4": ["algo=c2e", "seeds=4", "devices=4"],
 }
+DEVICE_VARIANTS = ("K5.seeds4", "K5.devices4")  # need forced devices: run in a subprocess
+
+
+def default_variants() -> tuple[str, ...]:
+    from c2e_jax import algos
+
+    return ("K5", "K1", "K5.seeds5") + tuple(b for b in BASELINES if b in algos.names())
 
 
 def _log(msg: str) -> None:
@@ -60,12 +84,12 @@ def _timed(fn) -> float:
 def bench_variant(task: str, variant: str, extra=(), reps: int = 2) -> dict:
     from c2e_jax.train.cli import parse_args
     from c2e_jax.train.trainer import make_train
-    from experiments.bench_update import update_flops
 
     cfg = parse_args([f"env={task}", "episodes=50000", "buffer_capacity=200000",
                       "progress=false", *VARIANTS[variant], *extra])
     T, E = cfg.T, cfg.n_envs
-    B = cfg.learner_config().batch_size
+    lcfg = cfg.learner_config()
+    B = lcfg.batch_size
     # iterations per chunk: T*E*n >= 600 transitions; warm-up chunks (the first compiles)
     # run until the buffer holds a batch, then one chunk is timed
     n = max(1, -(-600 // (T * E)))
@@ -90,42 +114,74 @@ def bench_variant(task: str, variant: str, extra=(), reps: int = 2) -> dict:
     wall = min(walls)
     episodes = n * E
     updates = int(state.updates) - u0
-    flops = update_flops(tr.lcfg, tr.spec, B)["total"] * updates * cfg.num_runs
     out = {"s_per_episode": wall / episodes, "updates_per_episode": updates / episodes,
-           "achieved_gflops": flops / wall / 1e9, "warmup_s": compile_s}
+           "warmup_s": compile_s}
+    if tr.learner.update_flops is not None:
+        flops = tr.learner.update_flops(tr.lcfg, tr.spec, B)["total"] * updates * cfg.num_runs
+        out["achieved_gflops"] = flops / wall / 1e9
     _log(f"{task} {variant}: {out['s_per_episode']:.3f} s/episode ({updates} updates, "
          f"{episodes} episodes, {cfg.num_runs} seeds, {wall:.1f} s; warm-up {compile_s:.0f} s)")
     return out
 
 
-def run(tasks=TASKS, variants=tuple(VARIANTS), extra=()) -> dict:
+def devices_subprocess(task: str, extra=()) -> dict:
+    """The K5.seeds4 / K5.devices4 pair in a process with 4 forced CPU devices."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    env = {**os.environ, "XLA_FLAGS": f"{flags} --xla_force_host_platform_device_count=4"}
+    cmd = [sys.executable, "-m", "experiments.bench_train", f"tasks={task}", "devices=none",
+           f"variants={','.join(DEVICE_VARIANTS)}", *extra]
+    p = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=7200)
+    if p.returncode:
+        raise RuntimeError(f"devices subprocess failed: {p.stderr[-2000:]}")
+    sys.stderr.write(p.stderr)
+    res = json.loads(p.stdout.strip().splitlines()[-1])
+    one = res[f"train.{task}.K5.seeds4.s_per_episode"]
+    four = res[f"train.{task}.K5.devices4.s_per_episode"]
+    res[f"train.{task}.K5.devices4.overhead"] = four / one
+    return {k: v for k, v in res.items() if k != "train.peak_gflops"}
+
+
+def run(tasks=TASKS, variants=None, extra=(), devices_task: str | None = "rover_tower") -> dict:
+    variants = default_variants() if variants is None else variants
     res: dict = {}
     peak = peak_flops()
     res["train.peak_gflops"] = peak / 1e9
     for task in tasks:
         for v in variants:
-            out = bench_variant(task, v, extra, reps=1 if "seeds5" in v else 2)
+            out = bench_variant(task, v, extra, reps=1 if "seeds" in v or "devices" in v else 2)
             res[f"train.{task}.{v}.s_per_episode"] = out["s_per_episode"]
             if v == "K5":
                 p2 = peak_flops()  # re-measure next to the run, keep the best
                 peak = max(peak, p2)
                 res["train.peak_gflops"] = peak / 1e9
-                res[f"train.{task}.K5.peak_fraction"] = out["achieved_gflops"] * 1e9 / peak
                 res[f"train.{task}.K5.updates_per_episode"] = out["updates_per_episode"]
+            if "achieved_gflops" in out and v in ("K5", "K1", *BASELINES):
+                res[f"train.{task}.{v}.peak_fraction"] = out["achieved_gflops"] * 1e9 / peak
+        k1 = res.get(f"train.{task}.K1.s_per_episode")
+        for v in variants:
+            if k1 and registry_name(v) in BASELINES:
+                res[f"train.{task}.{v}.ratio_vs_K1"] = res[f"train.{task}.{v}.s_per_episode"] / k1
+    if devices_task:
+        res.update(devices_subprocess(devices_task, extra))
     return res
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    tasks, variants, extra = TASKS, tuple(VARIANTS), []
+    tasks, variants, extra, dev = TASKS, None, [], "rover_tower"
     for a in argv:
         if a.startswith("tasks="):
             tasks = tuple(x for x in a.split("=", 1)[1].split(",") if x)
         elif a.startswith("variants="):
             variants = tuple(x for x in a.split("=", 1)[1].split(",") if x)
+        elif a.startswith("devices="):
+            dev = None if a.split("=", 1)[1] in ("none", "") else a.split("=", 1)[1]
         else:
             extra.append(a)
-    print(json.dumps(run(tasks, variants, extra), sort_keys=True))
+    for v in variants or ():
+        if v not in VARIANTS:
+            raise SystemExit(f"bench_train: unknown variant {v!r}; use {tuple(VARIANTS)}")
+    print(json.dumps(run(tasks, variants, extra, dev), sort_keys=True))
     return 0
 
 

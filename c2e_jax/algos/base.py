@@ -18,6 +18,8 @@ Shapes: N agents, B samples, D = max obs dim (observations zero-padded), A = max
   environment transitions the run has made so far (summed over its parallel envs; the
   ε-greedy learners anneal on it, the others ignore it).
 * ``default_hparams(cfg) -> hparams``: the sweepable leaves from the config's defaults.
+* ``update_flops(cfg, spec, batch) -> dict`` (optional): analytic matmul FLOPs of one update
+  (key "total"), for the benchmarks' fraction of the machine's peak.
 
 `config_cls` is the algorithm's frozen config dataclass (validated on construction; every
 field is settable from the command line as ``algo.<field>=value``); `sweepable_fields` are the
@@ -49,6 +51,7 @@ class Learner:
     sweepable_fields: tuple[str, ...]
     metric_names: tuple[str, ...]
     description: str = ""
+    update_flops: Callable[..., dict] | None = None  # (cfg, spec, batch) -> {"total": ...}
 
     def make_config(self, **fields):
         """The algorithm's config with `fields` set (its own validation errors propagate)."""

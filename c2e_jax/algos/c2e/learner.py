@@ -32,7 +32,7 @@ import jax.numpy as jnp
 import optax
 
 from c2e_jax.algos import base
-from c2e_jax.algos.c2e import losses
+from c2e_jax.algos.c2e import flops, losses
 from c2e_jax.algos.c2e.config import HPARAM_DEFAULT_FIELDS, C2EConfig, check_hparam_ranges
 from c2e_jax.nets.actor import Actor
 from c2e_jax.nets.attention import (
@@ -559,4 +559,5 @@ LEARNER = base.Learner(
     sweepable_fields=tuple(SWEEPABLE_FIELDS),
     metric_names=METRIC_NAMES,
     description="K attention critics (MAAC), random-min target, InfoNCE encoders, SAC actors",
+    update_flops=flops.update_flops,
 )
