@@ -1,0 +1,205 @@
+"""MAD3PG: MADDPG (discrete, `c2e_jax.algos.maddpg`) with a C51 / D4PG categorical critic
+(baselines spec §3).
+
+Everything but the critic head is MADDPG's update: same networks (the critic's output layer
+has K atom logits), same greedy target actions, same straight-through policy step.
+
+* Critic: p_i(x) = softmax(logits) over the support z_k = v_min + k dz, k = 0..K-1,
+  dz = (v_max - v_min) / (K - 1); Q_i(x) = sum_k p_k z_k (spec §3.1).
+* Target (spec §3.2): the target critic's p_bar at [o'; a'], projected onto the support
+  after T z_k = clip(r + gamma (1 - d) z_k, v_min, v_max) (`categorical_projection`).
+* Loss: categorical cross-entropy -sum_j m_j log p_j([o; a]) (log-softmax of the logits).
+* Policy: ascends the expected value sum_k p_k z_k (spec §3.3).
+* Rewards: raw by default (a fixed support needs a stationary scale, spec §3.4);
+  ``reward_norm=buffer`` standardises and uses [-300, 300].
+* Support: ``v_min``/``v_max`` = None (default) picks spec §3.4's per-task support, resolved
+  from the `EnvSpec` (the learner's only view of the task; the three tasks have distinct
+  dims): Co-Comm [-800, 0], Rover-Tower [-400, 1000], Co-TC [-200, 400]. Setting both fields
+  gives any other support (required for other tasks).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from c2e_jax.algos import base, maddpg
+from c2e_jax.algos.maddpg import CriticHead, MADDPGConfig
+from c2e_jax.types import EnvSpec
+
+# spec §3.4: raw per-agent rewards, gamma 0.99 (keyed by the task's (obs_dims, action_dims))
+TASK_SUPPORTS = {
+    ((3, 11), (3, 5)): ("co_comm", -800.0, 0.0),
+    ((13,) * 4 + (8,) * 4, (5,) * 8): ("rover_tower", -400.0, 1000.0),
+    ((86,) * 6 + (84,) * 2, (5,) * 8): ("co_tc", -200.0, 400.0),
+}
+STANDARDISED_SUPPORT = (-300.0, 300.0)  # spec §3.4, reward_norm="buffer"
+
+
+@dataclasses.dataclass(frozen=True)
+class MAD3PGConfig(MADDPGConfig):
+    """MADDPGConfig plus the categorical critic (profile H: K = 51, per-task support, raw
+    rewards).
+
+    num_atoms: K atoms of the support (C51 / D4PG / TF2M: 51; option 101).
+    v_min, v_max: support bounds; both None = by task (module docstring), both set = that
+      support (v_min < v_max).
+    reward_norm: "none" (raw, default here) or "buffer" (standardised; support [-300, 300]).
+    """
+
+    reward_norm: str = "none"
+    num_atoms: int = 51
+    v_min: float | None = None
+    v_max: float | None = None
+
+    def __post_init__(self):
+        super().__post_init__()
+        where = type(self).__name__
+        base.check_positive_ints(self, ("num_atoms",), where)
+        if self.num_atoms < 2:
+            raise ValueError(f"{where}.num_atoms must be an int >= 2, got {self.num_atoms}")
+        if (self.v_min is None) != (self.v_max is None):
+            raise ValueError(f"{where}.v_min and {where}.v_max must both be None (support by "
+                             f"task) or both numbers, got {self.v_min!r}, {self.v_max!r}")
+        if self.v_min is not None:
+            base.coerce_finite_floats(self, ("v_min", "v_max"), where)
+            if not self.v_min < self.v_max:
+                raise ValueError(f"{where}.v_min must be < {where}.v_max, got "
+                                 f"{self.v_min} and {self.v_max}")
+
+
+MAD3PGConfig.FIELD_HELP = {
+    **maddpg.FIELD_HELP,
+    "reward_norm": "none = raw rewards (MAD3PG default, fixed support); buffer = whole-buffer "
+                   "standardisation with support [-300, 300]",
+    "num_atoms": "number K of atoms of the categorical critic (C51 / D4PG: 51)",
+    "v_min": "lowest atom (None: by task, Co-Comm -800, Rover-Tower -400, Co-TC -200)",
+    "v_max": "highest atom (None: by task, Co-Comm 0, Rover-Tower 1000, Co-TC 400)",
+}
+
+
+def support_bounds(cfg: MAD3PGConfig, spec: EnvSpec) -> tuple[float, float]:
+    """(v_min, v_max): the config's, else [-300, 300] for standardised rewards, else the
+    task's default (spec §3.4); ValueError for an unknown task without explicit bounds."""
+    if cfg.v_min is not None:
+        return cfg.v_min, cfg.v_max
+    if cfg.reward_norm == "buffer":
+        return STANDARDISED_SUPPORT
+    key = (spec.obs_dims, spec.action_dims)
+    if key not in TASK_SUPPORTS:
+        raise ValueError(
+            f"MAD3PGConfig.v_min / MAD3PGConfig.v_max: no default support for a task with "
+            f"obs_dims {spec.obs_dims} and action_dims {spec.action_dims} (known: co_comm, "
+            "rover_tower, co_tc); set algo.v_min= and algo.v_max=")
+    return TASK_SUPPORTS[key][1:]
+
+
+def atoms(cfg: MAD3PGConfig, spec: EnvSpec, dtype=jnp.float32) -> jax.Array:
+    """The support z [K], z_k = v_min + k (v_max - v_min) / (K - 1)."""
+    lo, hi = support_bounds(cfg, spec)
+    return jnp.asarray(lo + np.arange(cfg.num_atoms) * ((hi - lo) / (cfg.num_atoms - 1)), dtype)
+
+
+def categorical_projection(p_next: jax.Array, r: jax.Array, discount: jax.Array,
+                           v_min: float, v_max: float, method: str | None = None):
+    """Project the distribution r + discount * Z_bar onto the support (spec §3.2).
+
+    Args:
+      p_next: [..., K] target probabilities p_bar_k on z_k = v_min + k dz.
+      r, discount: [...] reward and gamma (1 - d).
+      method: "scatter" or "triangle" (equal results; None = "scatter" on CPU, where it is
+        ~6x faster, "triangle" elsewhere, where a scatter-add with repeated indices runs
+        with atomics and is not bitwise reproducible).
+    Returns (m [..., K], clipped [..., K] bool). With T z_k = clip(r + discount z_k, v_min,
+    v_max) and b_k = (T z_k - v_min) / dz in [0, K - 1], l = floor(b_k), u = ceil(b_k): m_l +=
+    p_k (u - b_k) and m_u += p_k (b_k - l); when b_k is an integer (l = u) all of p_k goes to
+    l ("scatter"); equivalently m_j = sum_k p_k max(0, 1 - |b_k - j|) ("triangle").
+    ``clipped`` marks the atoms whose r + discount z_k lay outside [v_min, v_max].
+    """
+    k = p_next.shape[-1]
+    dz = (v_max - v_min) / (k - 1)
+    z = v_min + jnp.arange(k, dtype=p_next.dtype) * dz
+    tz = r[..., None] + discount[..., None] * z
+    clipped = (tz < v_min) | (tz > v_max)
+    b = jnp.clip((jnp.clip(tz, v_min, v_max) - v_min) / dz, 0.0, k - 1)
+    method = method or ("scatter" if jax.default_backend() == "cpu" else "triangle")
+    if method == "triangle":
+        tri = jnp.maximum(0.0, 1.0 - jnp.abs(b[..., :, None] - jnp.arange(k, dtype=b.dtype)))
+        return jnp.einsum("...k,...kj->...j", p_next, tri), clipped
+    if method != "scatter":
+        raise ValueError(f"categorical_projection: method must be 'scatter', 'triangle' or "
+                         f"None, got {method!r}")
+    lo, hi = jnp.floor(b), jnp.ceil(b)
+    w_lo = (hi - b) + (lo == hi).astype(b.dtype)
+    w_hi = b - lo
+    flat = p_next.reshape(-1, k)
+    rows = jnp.arange(flat.shape[0])[:, None]
+    m = (jnp.zeros_like(flat)
+         .at[rows, lo.astype(jnp.int32).reshape(-1, k)].add(flat * w_lo.reshape(-1, k))
+         .at[rows, hi.astype(jnp.int32).reshape(-1, k)].add(flat * w_hi.reshape(-1, k)))
+    return m.reshape(p_next.shape), clipped
+
+
+# ----------------------------------------------------------------------------- head
+
+
+def _value(out, cfg, spec):
+    """Q = sum_k softmax(logits)_k z_k: out [N, B, K] -> [N, B]."""
+    return jax.nn.softmax(out, axis=-1) @ atoms(cfg, spec, out.dtype)
+
+
+def _target(next_out, r, discount, cfg, spec):
+    """Projected target m [N, B, K], its mean sum_j m_j z_j [N, B], and the clip diagnostics
+    (fraction of target atoms r + gamma z_k outside the support, unweighted and weighted by
+    p_bar)."""
+    lo, hi = support_bounds(cfg, spec)
+    p_next = jax.nn.softmax(next_out, axis=-1)
+    m, clipped = categorical_projection(p_next, r, discount, lo, hi)
+    clipped = clipped.astype(m.dtype)
+    metrics = {"target_clip_frac": jnp.mean(clipped),
+               "target_clip_mass": jnp.mean(jnp.sum(p_next * clipped, axis=-1))}
+    return m, m @ atoms(cfg, spec, m.dtype), metrics
+
+
+def cross_entropy_loss(out, m):
+    """mean_b -sum_j m_j log p_j per agent: out [N, B, K] logits, m [N, B, K] -> [N]."""
+    return -jnp.mean(jnp.sum(m * jax.nn.log_softmax(out, axis=-1), axis=-1), axis=-1)
+
+
+def _check(cfg, spec):
+    support_bounds(cfg, spec)
+
+
+CATEGORICAL_HEAD = CriticHead("categorical", MAD3PGConfig, lambda cfg: cfg.num_atoms, _value,
+                              _target, cross_entropy_loss, _check,
+                              ("target_clip_frac", "target_clip_mass"))
+
+
+def update_flops(cfg: MAD3PGConfig, spec: EnvSpec, batch: int) -> dict:
+    """Analytic matmul FLOPs of one MAD3PG update (`maddpg.mlp_update_flops` with K critic
+    outputs). The projection is not counted: a scatter on CPU; elsewhere its triangle kernel
+    adds 2 N B K^2."""
+    return maddpg.mlp_update_flops(cfg, spec, batch, cfg.num_atoms)
+
+
+LEARNER = maddpg.make_learner(
+    "mad3pg", MAD3PGConfig, CATEGORICAL_HEAD,
+    "MAD3PG: MADDPG with a C51 categorical critic (51 atoms, per-task support, raw rewards)",
+    update_flops)
+
+
+def _algos() -> dict:
+    from c2e_jax.algos import Algo
+
+    return {"mad3pg": Algo("mad3pg", LEARNER, {},
+                           "MAD3PG = MADDPG with a categorical (C51) critic: 51 atoms, support "
+                           "by task (spec §3.4), raw rewards")}
+
+
+ALGOS = _algos()
+
+__all__ = ["ALGOS", "LEARNER", "MAD3PGConfig", "atoms", "categorical_projection",
+           "support_bounds", "update_flops"]

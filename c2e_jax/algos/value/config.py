@@ -1,0 +1,257 @@
+"""Static configuration of the value-based baselines (baselines spec §4-§7, profile H).
+
+One frozen dataclass per method; they share `ValueConfig`'s fields and validation:
+
+- `IQLConfig` (spec §4): independent double-Q learners on their own standardised rewards;
+- `VDNConfig` (§5): Q_tot = sum_i Q_i on the team reward;
+- `QMIXConfig` (§6): the monotonic hypernetwork mixer of Q_i conditioned on the state;
+- `MMDMIXConfig` (§7): per-action particles, the per-particle monotonic mixer, the MMD loss
+  and the REM randomisation.
+
+Defaults are profile H (spec §1.7): Adam lr 1e-3, feed-forward agent 2 x 128 shared across
+agents with the one-hot agent ID, gamma 0.99, batch 1024, gradient clip 10, double-Q, hard
+target copies every 200 gradient steps, epsilon 1 -> 0.05 linearly over 50 000 transitions.
+The continuous fields named in `SWEEPABLE_FIELDS` only seed the traced `HParams` pytree (one
+compiled program can vmap over them); everything else is a compile-time constant.
+Open choices are recorded in ``docs/decisions.md``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import ClassVar
+
+from c2e_jax.algos import base
+
+# continuous fields copied into HParams (traced, sweepable), with their range rules
+SWEEPABLE_FIELDS = ("lr", "gamma", "tau", "epsilon_start", "epsilon_end", "epsilon_anneal")
+HPARAM_RULES = {
+    "lr": (lambda v: v >= 0, ">= 0"),
+    "gamma": (lambda v: 0 <= v <= 1, "in [0, 1]"),
+    "tau": (lambda v: 0 <= v <= 1, "in [0, 1]"),
+    "epsilon_start": (lambda v: 0 <= v <= 1, "in [0, 1]"),
+    "epsilon_end": (lambda v: 0 <= v <= 1, "in [0, 1]"),
+    "epsilon_anneal": (lambda v: v > 0, "> 0"),
+}
+
+OPTIMIZERS = ("adam", "rmsprop")
+TARGET_UPDATES = ("hard", "soft")
+REWARD_NORMS = ("buffer", "none")
+TEAM_REWARDS = ("sum", "mean")
+IQL_REWARDS = ("individual", "team")
+MMD_BANDWIDTHS = ("default", "wide")
+MMD_REMS = ("R1", "R2", "R0")
+MMD_PARTICLE_BIASES = ("per_particle", "shared")
+
+FIELD_HELP = {
+    "hidden": "hidden widths of the agent Q-network (ReLU MLP; profile H: [128,128])",
+    "share_params": "one Q-network for all agents with the one-hot agent ID (False: one "
+                    "network per agent, stacked on an agent axis)",
+    "batch_size": "replay batch size B (transitions) the trainer samples",
+    "lr": "optimiser step size (profile H: Adam 1e-3)",
+    "optimizer": "adam (profile H) | rmsprop (pymarl REF: alpha 0.99, eps 1e-5)",
+    "gamma": "discount factor",
+    "grad_clip": "global gradient-norm clip (pymarl: 10)",
+    "double_q": "target action from the online net, value from the target net (pymarl)",
+    "target_update": "hard (copy every target_update_interval steps) | soft (Polyak, tau)",
+    "target_update_interval": "gradient steps between hard target copies (pymarl: 200)",
+    "tau": "soft target keep factor: target <- tau target + (1 - tau) online (soft only)",
+    "epsilon_start": "epsilon at t = 0 (t = env transitions summed over the parallel envs)",
+    "epsilon_end": "final epsilon (also the 'stochastic' evaluation mode)",
+    "epsilon_anneal": "transitions over which epsilon decays linearly (pymarl 50k; "
+                      "EPyMARL iql 200k)",
+    "reward_norm": "buffer: (r - mean) / std with whole-buffer statistics | none: raw",
+    "obs_clip": "clip observations (and the mixer state) to [-obs_clip, obs_clip] before the "
+                "networks; None = raw, as pymarl (Co-TC shows a collected treasure at -999)",
+    "team_reward": "team reward scalarisation r_tot = sum_i r_i | mean_i r_i",
+    "reward": "IQL reward: individual r_i (default) | team r_tot",
+    "mixing_embed": "mixer embedding E (QMIX mixing_embed_dim 32)",
+    "hypernet_hidden": "hidden width of the W_1 / w_2 hypernetworks (QMIX hypernet_embed 64)",
+    "hypernet_layers": "1 or 2 layers in the W_1 / w_2 hypernetworks (qmix.yaml: 2)",
+    "state_padded": "mixer state = concat of the zero-padded obs (N*D, EPyMARL) instead of "
+                    "the compact concat (sum_i d_i)",
+    "num_particles": "particles N_p per action and agent (MMD-MIX)",
+    "mmd_bandwidths": "default: h in {1..10} | wide: {1..10, 100, 1000}",
+    "mmd_rem": "R1: REM weights for the target's greedy action | R2: random mixture of the "
+               "joint particles | R0: no REM",
+    "mmd_particle_bias": "per_particle: mixer biases b_1^n, b_2^n per particle | shared: "
+                         "QMIX's b_1 and V(s) for all particles",
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class ValueConfig:
+    """Fields shared by IQL, VDN, QMIX and MMD-MIX (profile H defaults).
+
+    Structural (compile-time): hidden, share_params, batch_size, optimizer, grad_clip,
+      double_q, target_update, target_update_interval, reward_norm, team_reward, obs_clip.
+    Continuous defaults of `HParams`: lr, gamma, tau, epsilon_start, epsilon_end,
+      epsilon_anneal.
+    """
+
+    METHOD: ClassVar[str] = ""
+
+    hidden: tuple[int, ...] = (128, 128)
+    share_params: bool = True
+    batch_size: int = 1024
+    optimizer: str = "adam"
+    grad_clip: float = 10.0
+    double_q: bool = True
+    target_update: str = "hard"
+    target_update_interval: int = 200
+    reward_norm: str = "buffer"
+    team_reward: str = "sum"
+    obs_clip: float | None = None
+    # continuous defaults of HParams
+    lr: float = 1e-3
+    gamma: float = 0.99
+    tau: float = 0.995
+    epsilon_start: float = 1.0
+    epsilon_end: float = 0.05
+    epsilon_anneal: int = 50_000
+
+    def __post_init__(self):
+        where = type(self).__name__
+        base.check_hidden(self, "hidden", where)
+        base.check_positive_ints(self, ("batch_size", "target_update_interval",
+                                        "epsilon_anneal"), where)
+        base.check_bools(self, ("share_params", "double_q"), where)
+        base.check_choice(self, "optimizer", OPTIMIZERS, where)
+        base.check_choice(self, "target_update", TARGET_UPDATES, where)
+        base.check_choice(self, "reward_norm", REWARD_NORMS, where)
+        base.check_choice(self, "team_reward", TEAM_REWARDS, where)
+        base.coerce_finite_floats(self, ("grad_clip", "lr", "gamma", "tau", "epsilon_start",
+                                         "epsilon_end"), where)
+        if self.grad_clip <= 0:
+            raise ValueError(f"{where}.grad_clip must be > 0, got {self.grad_clip}")
+        if self.obs_clip is not None:
+            base.coerce_finite_floats(self, ("obs_clip",), where)
+            if self.obs_clip <= 0:
+                raise ValueError(f"{where}.obs_clip must be None or > 0, got {self.obs_clip}")
+        base.check_ranges({f: float(getattr(self, f)) for f in SWEEPABLE_FIELDS},
+                          HPARAM_RULES, where)
+        if self.epsilon_end > self.epsilon_start:
+            raise ValueError(f"{where}.epsilon_end ({self.epsilon_end}) must be <= "
+                             f"epsilon_start ({self.epsilon_start})")
+
+    # ------------------------------------------------------------------ derived (static)
+    @property
+    def method(self) -> str:
+        """"iql" | "vdn" | "qmix" | "mmd_mix"."""
+        return self.METHOD
+
+    @property
+    def particles(self) -> int:
+        """Values per action and agent: N_p for MMD-MIX, 1 for the scalar methods."""
+        return 1
+
+    @property
+    def uses_team_reward(self) -> bool:
+        return True
+
+    @property
+    def has_mixer(self) -> bool:
+        return False
+
+    def replace(self, **changes):
+        return dataclasses.replace(self, **changes)
+
+
+@dataclasses.dataclass(frozen=True)
+class IQLConfig(ValueConfig):
+    """IQL (spec §4): one shared DQN on (o_i, a_i), double-Q, no mixing.
+
+    reward: "individual" (default, each agent its own standardised r_i) | "team" (r_tot).
+    """
+
+    METHOD: ClassVar[str] = "iql"
+
+    reward: str = "individual"
+
+    def __post_init__(self):
+        super().__post_init__()
+        base.check_choice(self, "reward", IQL_REWARDS, type(self).__name__)
+
+    @property
+    def uses_team_reward(self) -> bool:
+        return self.reward == "team"
+
+
+@dataclasses.dataclass(frozen=True)
+class VDNConfig(ValueConfig):
+    """VDN (spec §5): Q_tot = sum_i Q_i on the standardised team reward."""
+
+    METHOD: ClassVar[str] = "vdn"
+
+
+@dataclasses.dataclass(frozen=True)
+class QMIXConfig(ValueConfig):
+    """QMIX (spec §6): the monotonic hypernetwork mixer conditioned on the state s.
+
+    mixing_embed: E (32). hypernet_hidden: hidden width of the W_1 / w_2 hypernetworks (64).
+    hypernet_layers: 2 (qmix.yaml) or 1. state_padded: s = concat of the padded obs (N*D)
+    instead of the compact concat of the real features (sum_i d_i).
+    """
+
+    METHOD: ClassVar[str] = "qmix"
+
+    mixing_embed: int = 32
+    hypernet_hidden: int = 64
+    hypernet_layers: int = 2
+    state_padded: bool = False
+
+    def __post_init__(self):
+        super().__post_init__()
+        where = type(self).__name__
+        base.check_positive_ints(self, ("mixing_embed", "hypernet_hidden", "hypernet_layers"),
+                                 where)
+        base.check_choice(self, "hypernet_layers", (1, 2), where)
+        base.check_bools(self, ("state_padded",), where)
+
+    @property
+    def has_mixer(self) -> bool:
+        return True
+
+    @property
+    def per_particle_bias(self) -> bool:
+        return False
+
+
+@dataclasses.dataclass(frozen=True)
+class MMDMIXConfig(QMIXConfig):
+    """MMD-MIX (spec §7, all [I]): QMIX's agent net widened to A x N_p particles, the
+    per-particle monotonic mixer (§7.2), the Gaussian-mixture-kernel MMD loss (§7.4) and
+    REM (§7.5).
+
+    num_particles: N_p (8). mmd_bandwidths: "default" {1..10} | "wide" {1..10, 100, 1000}.
+    mmd_rem: "R1" (REM weights pick the target's greedy action) | "R2" (row-stochastic
+    mixture of the joint particles of both sets) | "R0" (none). mmd_particle_bias:
+    "per_particle" (b_1^n, b_2^n per particle) | "shared" (QMIX's b_1 and V(s)).
+    """
+
+    METHOD: ClassVar[str] = "mmd_mix"
+
+    num_particles: int = 8
+    mmd_bandwidths: str = "default"
+    mmd_rem: str = "R1"
+    mmd_particle_bias: str = "per_particle"
+
+    def __post_init__(self):
+        super().__post_init__()
+        where = type(self).__name__
+        base.check_positive_ints(self, ("num_particles",), where)
+        base.check_choice(self, "mmd_bandwidths", MMD_BANDWIDTHS, where)
+        base.check_choice(self, "mmd_rem", MMD_REMS, where)
+        base.check_choice(self, "mmd_particle_bias", MMD_PARTICLE_BIASES, where)
+
+    @property
+    def particles(self) -> int:
+        return self.num_particles
+
+    @property
+    def per_particle_bias(self) -> bool:
+        return self.mmd_particle_bias == "per_particle"
+
+
+for _cls in (ValueConfig, IQLConfig, VDNConfig, QMIXConfig, MMDMIXConfig):
+    _cls.FIELD_HELP = {f.name: FIELD_HELP[f.name] for f in dataclasses.fields(_cls)}

@@ -1,0 +1,419 @@
+"""The value-based learners (IQL, VDN, QMIX, MMD-MIX): pure functional `init`, `update_step`,
+`act`, and one `Learner` per method (`LEARNERS`).
+
+The four methods share everything but two pieces, chosen by the config class:
+
+* ``mix``: how chosen-action values q [B, N, P] become the values the loss compares, [B, G, P]:
+  IQL keeps one group per agent (G = N), VDN sums (§5), QMIX and MMD-MIX apply the
+  monotonic mixer on the state (§6.1, §7.2) (G = 1);
+* ``loss``: the MSE TD loss (IQL / VDN / QMIX, §4.2) or the MMD^2 between the online and
+  target particle sets (MMD-MIX, §7.4, with REM R2 recombining them, §7.5).
+
+One `update_step` (spec §10): standardised rewards (individual for IQL, team r_tot with the
+statistics of r_tot for the others, §1.4); greedy next actions from the online net over valid
+actions only (double-Q; REM-weighted for MMD-MIX R1); target values from the target nets;
+one gradient step of the agent net and the mixer (global-norm clip 10, Adam); then the
+target refresh (hard copy every ``target_update_interval`` steps, inside jit, or soft).
+
+Usage::
+
+    from c2e_jax.algos.value import LEARNERS, QMIXConfig
+    learner = LEARNERS["qmix"]
+    state = learner.init(jax.random.key(0), QMIXConfig(), spec)
+    state, metrics = jax.jit(learner.update_step)(state, batch, key)
+    actions = learner.act(state, obs, key, True, t)      # epsilon-greedy at transition t
+"""
+
+from __future__ import annotations
+
+import functools
+
+import chex
+import flax.struct
+import jax
+import jax.numpy as jnp
+import optax
+
+from c2e_jax.algos import base
+from c2e_jax.algos.value import losses
+from c2e_jax.algos.value.config import (
+    HPARAM_RULES,
+    SWEEPABLE_FIELDS,
+    IQLConfig,
+    MMDMIXConfig,
+    QMIXConfig,
+    ValueConfig,
+    VDNConfig,
+)
+from c2e_jax.nets import mixers
+from c2e_jax.nets.common import action_mask
+from c2e_jax.nets.qnet import QNetwork, torch_init
+from c2e_jax.types import Batch, EnvSpec
+
+
+@flax.struct.dataclass
+class HParams:
+    """Continuous, sweepable hyperparameters (float32 scalars, pytree leaves).
+
+    lr: optimiser step size. gamma: discount. tau: soft-target keep factor (only with
+    ``target_update="soft"``). epsilon_start, epsilon_end, epsilon_anneal: the linear
+    exploration schedule over env transitions (spec §4.3).
+    """
+
+    lr: jax.Array
+    gamma: jax.Array
+    tau: jax.Array
+    epsilon_start: jax.Array
+    epsilon_end: jax.Array
+    epsilon_anneal: jax.Array
+
+
+def default_hparams(cfg: ValueConfig, **overrides) -> HParams:
+    """HParams from the config's continuous defaults, with optional (validated) overrides."""
+    return base.hparams_from_config(HParams, cfg, SWEEPABLE_FIELDS, HPARAM_RULES, overrides,
+                                    "HParams")
+
+
+@flax.struct.dataclass
+class LearnerState:
+    """Everything `update_step` and `act` need.
+
+    params: {"agent": QNetwork parameters, "mixer": MonotonicMixer parameters (QMIX and
+      MMD-MIX only)}; target_params: the target copies (same structure); opt_state: the
+      optimiser state of ``params`` (one optimiser over agent net and mixer); step: int32
+      gradient steps done (drives the hard target copies); hparams: `HParams`.
+    cfg, spec: the static method config and `EnvSpec` (not pytree leaves).
+    """
+
+    params: dict
+    target_params: dict
+    opt_state: optax.OptState
+    step: jax.Array
+    hparams: HParams
+    cfg: ValueConfig = flax.struct.field(pytree_node=False)
+    spec: EnvSpec = flax.struct.field(pytree_node=False)
+
+
+@flax.struct.dataclass
+class UpdateDraws:
+    """Every random draw of one `update_step` (the seam that lets a test inject them).
+
+    rem_weights: [P] convex weights of MMD-MIX's REM variant R1 (None otherwise).
+    rem_matrix:  [P, P] row-stochastic matrix of REM variant R2 (None otherwise).
+    IQL, VDN and QMIX draw nothing (both None).
+    """
+
+    rem_weights: jax.Array | None = None
+    rem_matrix: jax.Array | None = None
+
+
+# ----------------------------------------------------------------------------- modules
+
+
+def make_agent(cfg: ValueConfig, spec: EnvSpec) -> QNetwork:
+    return QNetwork(spec=spec, hidden=tuple(cfg.hidden), num_particles=cfg.particles,
+                    share_params=cfg.share_params)
+
+
+def make_mixer(cfg: QMIXConfig) -> mixers.MonotonicMixer:
+    return mixers.MonotonicMixer(embed=cfg.mixing_embed, hypernet_hidden=cfg.hypernet_hidden,
+                                 hypernet_layers=cfg.hypernet_layers,
+                                 per_particle_bias=cfg.per_particle_bias)
+
+
+def make_tx(cfg: ValueConfig) -> optax.GradientTransformation:
+    """The direction of the step (`base.adam_step` scales it by the traced lr): Adam with
+    PyTorch's defaults, or pymarl's RMSprop (alpha 0.99, eps 1e-5 outside the sqrt)."""
+    if cfg.optimizer == "rmsprop":
+        return optax.scale_by_rms(decay=0.99, eps=1e-5, eps_in_sqrt=False)
+    return optax.scale_by_adam(b1=0.9, b2=0.999, eps=1e-8)
+
+
+def network_obs(obs: jax.Array, cfg: ValueConfig) -> jax.Array:
+    """Observations as the networks (and the mixer state) see them: raw, as pymarl, or
+    clipped to [-obs_clip, obs_clip] (Co-TC shows a just-collected treasure at -999)."""
+    return obs if cfg.obs_clip is None else jnp.clip(obs, -cfg.obs_clip, cfg.obs_clip)
+
+
+def state_dim(cfg: QMIXConfig, spec: EnvSpec) -> int:
+    """|s| of the mixer: sum_i d_i (compact, default) or N * D (``state_padded``)."""
+    return int(mixers.state_indices(spec, cfg.state_padded).size)
+
+
+def joint_state(obs: jax.Array, cfg: QMIXConfig, spec: EnvSpec) -> jax.Array:
+    """The mixer's state s = concat(o_1..o_N) from padded obs [B, N, D] -> [B, |s|]."""
+    return mixers.joint_state(obs, spec, cfg.state_padded)
+
+
+# ----------------------------------------------------------------------------- init
+
+
+def init(key: jax.Array, cfg: ValueConfig, env_spec: EnvSpec,
+         hparams: HParams | None = None) -> LearnerState:
+    """Fresh learner state: PyTorch's default init of the agent net (and mixer) from one hash
+    stream (`c2e_jax.nets.qnet.torch_init`), targets equal to the online parameters, zeroed
+    optimiser state, step 0."""
+    if not isinstance(cfg, ValueConfig) or not cfg.METHOD:
+        raise TypeError(f"init: cfg must be an IQLConfig, VDNConfig, QMIXConfig or "
+                        f"MMDMIXConfig, got {type(cfg).__name__}")
+    if not isinstance(env_spec, EnvSpec):
+        raise TypeError(f"init: env_spec must be a c2e_jax.types.EnvSpec, got "
+                        f"{type(env_spec).__name__}")
+    hp = default_hparams(cfg) if hparams is None else hparams
+    return _init_jit(key, cfg, env_spec, hp)
+
+
+@functools.partial(jax.jit, static_argnums=(1, 2))
+def _init_jit(key: jax.Array, cfg: ValueConfig, spec: EnvSpec, hp: HParams) -> LearnerState:
+    n, d = spec.num_agents, spec.max_obs_dim
+    agent = make_agent(cfg, spec)
+    shapes = {"agent": jax.eval_shape(agent.init, jax.random.key(0), jnp.zeros((n, 1, d)))}
+    if cfg.has_mixer:
+        q0 = jnp.zeros((1, n, cfg.particles))
+        s0 = jnp.zeros((1, state_dim(cfg, spec)))
+        shapes["mixer"] = jax.eval_shape(make_mixer(cfg).init, jax.random.key(0), q0, s0)
+    params = torch_init({k: v["params"] for k, v in shapes.items()}, key)
+    return LearnerState(params=params, target_params=params, opt_state=make_tx(cfg).init(params),
+                        step=jnp.zeros((), jnp.int32), hparams=hp, cfg=cfg, spec=spec)
+
+
+# ----------------------------------------------------------------------------- pieces
+
+
+def _check_batch(batch: Batch, cfg: ValueConfig, spec: EnvSpec) -> int:
+    if not isinstance(batch, Batch):
+        raise TypeError(f"update_step: batch must be a c2e_jax.types.Batch, got "
+                        f"{type(batch).__name__}")
+    n, d = spec.num_agents, spec.max_obs_dim
+    if batch.obs.ndim != 3 or batch.obs.shape[1:] != (n, d):
+        raise ValueError(f"update_step: batch.obs must be [B, {n}, {d}], got {batch.obs.shape}")
+    b = batch.obs.shape[0]
+    chex.assert_shape([batch.next_obs], (b, n, d))
+    chex.assert_shape([batch.actions, batch.rewards, batch.dones], (b, n))
+    chex.assert_shape([batch.reward_mean, batch.reward_std], (n,))
+    if cfg.uses_team_reward and cfg.reward_norm == "buffer" and (
+            batch.team_reward_mean is None or batch.team_reward_std is None):
+        raise ValueError(f"update_step: {type(cfg).__name__} trains on the standardised team "
+                         "reward and needs batch.team_reward_mean / team_reward_std (the "
+                         "whole-buffer statistics of r_tot, c2e_jax.train.replay)")
+    return b
+
+
+def learning_rewards(batch: Batch, cfg: ValueConfig):
+    """The reward and terminal flag each loss group trains on (spec §1.4): (r [B, G], d [B, G]).
+
+    IQL (individual): (r_i - mean_i) / std_i per agent, G = N. Team methods: r_tot =
+    sum_i r_i (or mean) standardised with the whole-buffer statistics of r_tot itself, G = 1
+    (IQL with ``reward="team"`` broadcasts it to its N groups). ``reward_norm="none"``: raw.
+    """
+    n = batch.rewards.shape[-1]
+    if not cfg.uses_team_reward:
+        r = batch.rewards
+        if cfg.reward_norm == "buffer":
+            r = losses.standardise(r, batch.reward_mean, batch.reward_std)
+        return r, batch.dones
+    r = losses.team_reward(batch.rewards, cfg.team_reward)                  # [B]
+    if cfg.reward_norm == "buffer":
+        scale = n if cfg.team_reward == "mean" else 1
+        r = losses.standardise(r, batch.team_reward_mean / scale, batch.team_reward_std / scale)
+    done = jnp.max(batch.dones, axis=-1)
+    groups = n if cfg.METHOD == "iql" else 1
+    return (jnp.broadcast_to(r[:, None], (r.shape[0], groups)),
+            jnp.broadcast_to(done[:, None], (r.shape[0], groups)))
+
+
+def mix(cfg: ValueConfig, params: dict, q: jax.Array, s: jax.Array | None) -> jax.Array:
+    """Chosen-action values q [B, N, P] -> the values the loss compares [B, G, P]:
+    IQL q itself (G = N); VDN sum_i q_i; QMIX / MMD-MIX the monotonic mixer on s (G = 1)."""
+    if cfg.METHOD == "iql":
+        return q
+    if cfg.METHOD == "vdn":
+        return losses.vdn_mix(q)
+    return make_mixer(cfg).apply({"params": params["mixer"]}, q, s)[:, None, :]
+
+
+def loss_terms(cfg: ValueConfig, v: jax.Array, y: jax.Array, draws: UpdateDraws):
+    """(loss [], metrics dict) comparing online values v with the constant targets y, both
+    [B, G, P]: the TD MSE (P = 1) or, for MMD-MIX, the batch mean of MMD^2(X, Y) with X, Y the
+    particle sets (recombined by G under REM R2); also logs mean_b |mean X - mean Y|."""
+    if cfg.METHOD != "mmd_mix":
+        loss = losses.td_mse(v, y)
+        return loss, {"td_loss": loss}
+    x, t = v[:, 0], y[:, 0]                                                # [B, P]
+    gap = jnp.mean(jnp.abs(jnp.mean(x, -1) - jnp.mean(t, -1)))
+    if draws.rem_matrix is not None:
+        x, t = losses.rem_mix_particles(x, draws.rem_matrix), losses.rem_mix_particles(
+            t, draws.rem_matrix)
+    loss = jnp.mean(losses.mmd_squared(x, t, losses.BANDWIDTHS[cfg.mmd_bandwidths]))
+    return loss, {"mmd_loss": loss, "mean_gap": gap,
+                  "particle_std": jnp.mean(jnp.std(v[:, 0], axis=-1))}
+
+
+def refresh_targets(cfg: ValueConfig, target: dict, online: dict, step: jax.Array, tau):
+    """Hard copy when ``step`` (gradient steps done, after this one) is a multiple of
+    ``target_update_interval`` (a select inside jit), or the soft keep-factor update."""
+    if cfg.target_update == "soft":
+        return base.soft_update(target, online, tau)
+    copy = (step % cfg.target_update_interval) == 0
+    return jax.tree.map(lambda t, o: jnp.where(copy, o, t), target, online)
+
+
+# ----------------------------------------------------------------------------- update
+
+
+def sample_draws(key: jax.Array, cfg: ValueConfig, dtype=jnp.float32) -> UpdateDraws:
+    """The draws of one update: REM weights (R1) or matrix (R2) for MMD-MIX, else none."""
+    if cfg.METHOD != "mmd_mix" or cfg.mmd_rem == "R0":
+        return UpdateDraws()
+    if cfg.mmd_rem == "R1":
+        return UpdateDraws(rem_weights=losses.rem_weights(key, cfg.particles, dtype))
+    return UpdateDraws(rem_matrix=losses.rem_matrix(key, cfg.particles, dtype))
+
+
+def update_step(state: LearnerState, batch: Batch, key: jax.Array):
+    """One gradient step (see the module docstring).
+
+    Args:
+      state: `LearnerState`. batch: `c2e_jax.types.Batch` (obs [B, N, D] zero-padded, actions
+        [B, N] int32, raw rewards [B, N], next_obs, dones, whole-buffer reward statistics per
+        agent and of r_tot). key: PRNG key (only MMD-MIX's REM draws use it).
+    Returns:
+      (new state, metrics): float32 scalars `metric_names` of the method: td_loss or
+      mmd_loss (+ mean_gap, particle_std), q_mean (mean chosen Q_i for IQL, Q_tot otherwise;
+      particle mean for MMD-MIX), target_mean, grad_norm (pre-clip), target_refreshed (1 in
+      the steps that hard-copied the targets).
+    """
+    _check_batch(batch, state.cfg, state.spec)
+    draws = sample_draws(key, state.cfg, _param_dtype(state))
+    return update_with_draws(state, batch, draws)
+
+
+def _param_dtype(state: LearnerState):
+    return jnp.result_type(jax.tree.leaves(state.params)[0])
+
+
+def update_with_draws(state: LearnerState, batch: Batch, draws: UpdateDraws):
+    """`update_step` with its random draws given (see `UpdateDraws`); runs in the dtype of the
+    state's parameters (float32 in training, float64 in reference tests)."""
+    cfg, spec, hp = state.cfg, state.spec, state.hparams
+    _check_batch(batch, cfg, spec)
+    dt = _param_dtype(state)
+    agent = make_agent(cfg, spec)
+    amask = jnp.asarray(action_mask(spec), dt)                              # [N, A]
+    obs_b = network_obs(batch.obs.astype(dt), cfg)                           # [B, N, D]
+    next_obs_b = network_obs(batch.next_obs.astype(dt), cfg)
+    obs, next_obs = jnp.swapaxes(obs_b, 0, 1), jnp.swapaxes(next_obs_b, 0, 1)  # [N, B, D]
+    actions = batch.actions.T.astype(jnp.int32)                             # [N, B]
+    r, done = learning_rewards(batch, cfg)
+    r, done = r.astype(dt), done.astype(dt)
+    s = s_next = None
+    if cfg.has_mixer:
+        s, s_next = joint_state(obs_b, cfg, spec), joint_state(next_obs_b, cfg, spec)
+
+    def agent_values(params, x):
+        return agent.apply({"params": params["agent"]}, x)                   # [N, B, A, P]
+
+    # ---- target: a*_i from the online net (double-Q), value from the target nets
+    z_next_target = agent_values(state.target_params, next_obs)
+    z_next_online = agent_values(state.params, next_obs) if cfg.double_q else None
+    a_star = losses.double_q_actions(z_next_online, z_next_target, amask, cfg.double_q,
+                                     draws.rem_weights)
+    q_star = jnp.swapaxes(losses.take_action(z_next_target, a_star), 0, 1)  # [B, N, P]
+    v_next = mix(cfg, state.target_params, q_star, s_next)                  # [B, G, P]
+    y = jax.lax.stop_gradient(losses.td_target(r, done, v_next, hp.gamma))
+
+    # ---- one gradient step on the agent net and the mixer
+    def objective(params):
+        q = jnp.swapaxes(losses.take_action(agent_values(params, obs), actions), 0, 1)
+        v = mix(cfg, params, q, s)
+        loss, aux = loss_terms(cfg, v, y, draws)
+        return loss, (v, aux)
+
+    (_, (v, aux)), grads = jax.value_and_grad(objective, has_aux=True)(state.params)
+    grads, grad_norm = base.clip_by_global_norm(grads, cfg.grad_clip)
+    params, opt_state = base.adam_step(make_tx(cfg), grads, state.opt_state, state.params,
+                                       hp.lr)
+    step = state.step + 1
+    new_state = state.replace(
+        params=params, opt_state=opt_state, step=step,
+        target_params=refresh_targets(cfg, state.target_params, params, step, hp.tau))
+    refreshed = (jnp.zeros((), dt) if cfg.target_update == "soft"
+                 else (step % cfg.target_update_interval == 0).astype(dt))
+    metrics = {**aux, "q_mean": jnp.mean(v), "target_mean": jnp.mean(y),
+               "grad_norm": grad_norm, "target_refreshed": refreshed}
+    return new_state, {k: jnp.asarray(m, dt) for k, m in metrics.items()}
+
+
+# ----------------------------------------------------------------------------- act
+
+
+def act(state: LearnerState, obs: jax.Array, key: jax.Array, explore: bool = True,
+        t=0) -> jax.Array:
+    """Epsilon-greedy (``explore=True``) or greedy actions of every agent.
+
+    Args:
+      obs: [..., N, D] zero-padded observations. key: PRNG key (used only when exploring).
+      explore: Python bool. t: env transitions so far (summed over the parallel envs, at
+        the start of this step), which sets epsilon (spec §4.3); may be traced.
+    Returns int32 [..., N]: the masked argmax of the utilities (the particle mean for
+    MMD-MIX) or, with probability epsilon(t) per agent, a uniform valid action.
+    """
+    n, d = state.spec.num_agents, state.spec.max_obs_dim
+    if not isinstance(explore, bool):
+        raise TypeError(f"act: explore must be a Python bool, got {type(explore).__name__}")
+    if obs.ndim < 2 or obs.shape[-2:] != (n, d):
+        raise ValueError(f"act: obs must be [..., {n}, {d}], got {obs.shape}")
+    return _act_jit(state, obs, key, explore, jnp.asarray(t, jnp.int32))
+
+
+def greedy_actions(state: LearnerState, obs: jax.Array) -> jax.Array:
+    """Masked argmax of the particle-mean utilities: obs [N, M, D] -> int32 [N, M]."""
+    z = make_agent(state.cfg, state.spec).apply(
+        {"params": state.params["agent"]}, network_obs(obs.astype(_param_dtype(state)),
+                                                       state.cfg))
+    amask = jnp.asarray(action_mask(state.spec))[:, None, :]
+    return losses.masked_argmax(losses.rem_utilities(z, None), amask)
+
+
+@functools.partial(jax.jit, static_argnums=3)
+def _act_jit(state: LearnerState, obs: jax.Array, key: jax.Array, explore: bool,
+             t: jax.Array) -> jax.Array:
+    spec, hp = state.spec, state.hparams
+    n, d = spec.num_agents, spec.max_obs_dim
+    lead = obs.shape[:-2]
+    a = greedy_actions(state, jnp.swapaxes(obs.reshape(-1, n, d), 0, 1)).T  # [M, N]
+    if explore:
+        eps = losses.epsilon(t, hp.epsilon_start, hp.epsilon_end, hp.epsilon_anneal)
+        a = losses.epsilon_greedy(key, a, spec.action_dims, eps)
+    return a.reshape(lead + (n,))
+
+
+# ----------------------------------------------------------------------------- protocol
+
+COMMON_METRICS = ("q_mean", "target_mean", "grad_norm", "target_refreshed")
+METRIC_NAMES = {
+    "iql": ("td_loss",) + COMMON_METRICS,
+    "vdn": ("td_loss",) + COMMON_METRICS,
+    "qmix": ("td_loss",) + COMMON_METRICS,
+    "mmd_mix": ("mmd_loss", "mean_gap", "particle_std") + COMMON_METRICS,
+}
+DESCRIPTIONS = {
+    "iql": "independent double-Q learners, one shared Q-network with agent ID, own rewards",
+    "vdn": "Q_tot = sum_i Q_i on the standardised team reward",
+    "qmix": "monotonic hypernetwork mixer of the Q_i conditioned on the state",
+    "mmd_mix": "particle utilities, per-particle monotonic mixer, MMD loss, REM",
+}
+
+
+def _make_learner(config_cls: type) -> base.Learner:
+    from c2e_jax.algos.value.flops import update_flops
+
+    name = config_cls.METHOD
+    return base.Learner(name=name, config_cls=config_cls, init=init, update_step=update_step,
+                        act=act, default_hparams=default_hparams,
+                        sweepable_fields=SWEEPABLE_FIELDS, metric_names=METRIC_NAMES[name],
+                        description=DESCRIPTIONS[name], update_flops=update_flops)
+
+
+LEARNERS = {cls.METHOD: _make_learner(cls)
+            for cls in (IQLConfig, VDNConfig, QMIXConfig, MMDMIXConfig)}

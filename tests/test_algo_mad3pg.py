@@ -1,0 +1,214 @@
+"""MAD3PG = MADDPG with a C51 categorical critic (baselines spec §3) behind the protocol.
+
+* config: profile H defaults (51 atoms, raw rewards, support by task), validation, the
+  per-task supports of spec §3.4 resolved from the `EnvSpec`;
+* spec §11.3: the categorical projection sums to 1, preserves the mean when nothing is
+  clipped, puts a target on an exact atom entirely there (the l == u case), and puts
+  everything on the edge atom beyond v_max / below v_min; it equals an atom-by-atom loop;
+* one whole update (projected target with clipping, cross-entropy step, expected-value policy
+  gradient through the straight-through action, soft Gumbel target actions) against the
+  float64 reference of `algo_probes`;
+* the one-step cooperative game is solved; the trainer runs it exactly (vmapped seeds,
+  resume) and it beats random on Co-Comm; `update_flops` against XLA's count.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import algo_probes as ap
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import trainer_checks
+
+from c2e_jax import algos
+from c2e_jax.algos import mad3pg, maddpg
+from c2e_jax.algos.mad3pg import MAD3PGConfig, categorical_projection, support_bounds
+from c2e_jax.nets.mlp import joint_input
+from c2e_jax.types import EnvSpec
+
+LEARNER = mad3pg.LEARNER
+TASK_SPECS = {"co_comm": EnvSpec((3, 11), (3, 5)),
+              "rover_tower": EnvSpec((13,) * 4 + (8,) * 4, (5,) * 8),
+              "co_tc": EnvSpec((86,) * 6 + (84,) * 2, (5,) * 8)}
+
+
+def test_config_defaults_supports_and_validation():
+    cfg = MAD3PGConfig()
+    assert cfg.num_atoms == 51 and cfg.reward_norm == "none" and cfg.v_min is None
+    assert (cfg.actor_hidden, cfg.gamma, cfg.tau, cfg.batch_size) == ((128, 128), 0.99, 0.995,
+                                                                      1024)
+    assert set(MAD3PGConfig.FIELD_HELP) == {f.name for f in dataclasses.fields(MAD3PGConfig)}
+    assert {t: support_bounds(cfg, s) for t, s in TASK_SPECS.items()} == {
+        "co_comm": (-800.0, 0.0), "rover_tower": (-400.0, 1000.0), "co_tc": (-200.0, 400.0)}
+    assert support_bounds(MAD3PGConfig(reward_norm="buffer"), TASK_SPECS["co_tc"]) == (
+        -300.0, 300.0)
+    assert support_bounds(MAD3PGConfig(v_min=-5, v_max=2), TASK_SPECS["co_tc"]) == (-5.0, 2.0)
+    z = mad3pg.atoms(cfg, TASK_SPECS["rover_tower"])
+    assert z.shape == (51,) and float(z[0]) == -400 and float(z[-1]) == 1000
+    assert float(z[1] - z[0]) == 28.0
+    with pytest.raises(ValueError, match=r"MAD3PGConfig\.v_min / MAD3PGConfig\.v_max: no "
+                                         r"default support.*algo\.v_min="):
+        LEARNER.init(jax.random.key(0), MAD3PGConfig(), EnvSpec((2, 2), (3, 3)))
+    for bad, match in ((dict(v_min=1.0, v_max=1.0), r"MAD3PGConfig\.v_min must be <"),
+                       (dict(v_min=-1.0), r"MAD3PGConfig\.v_min and MAD3PGConfig\.v_max"),
+                       (dict(num_atoms=1), r"MAD3PGConfig\.num_atoms"),
+                       (dict(reward_norm="raw"), r"MAD3PGConfig\.reward_norm")):
+        with pytest.raises(ValueError, match=match):
+            MAD3PGConfig(**bad)
+    with pytest.raises(TypeError, match="MAD3PGConfig"):
+        LEARNER.init(jax.random.key(0), maddpg.MADDPGConfig(), TASK_SPECS["co_comm"])
+    assert algos.get("mad3pg").learner is LEARNER
+    assert LEARNER.metric_names[-2:] == ("target_clip_frac", "target_clip_mass")
+
+
+# ----------------------------------------------------------------------------- spec §11.3
+
+V_MIN, V_MAX, K = -10.0, 10.0, 21  # dz = 1: integer targets lie exactly on atoms
+Z = np.linspace(V_MIN, V_MAX, K)
+
+
+def _project(p, r, disc, method="scatter"):
+    m, clipped = categorical_projection(jnp.asarray(p, jnp.float32), jnp.asarray(r, jnp.float32),
+                                        jnp.asarray(disc, jnp.float32), V_MIN, V_MAX, method)
+    return np.asarray(m, np.float64), np.asarray(clipped)
+
+
+@pytest.mark.parametrize("method", ["scatter", "triangle"])
+def test_projection_properties(method):
+    rng = np.random.default_rng(0)
+    p = rng.dirichlet(np.ones(K), size=64)
+    # unclipped: |r| <= 4 and discount 0.5 keep r + 0.5 z inside [-9, 9]
+    r, disc = rng.uniform(-4, 4, 64), np.full(64, 0.5)
+    m, clipped = _project(p, r, disc, method)
+    np.testing.assert_allclose(m.sum(-1), 1.0, atol=1e-6)
+    np.testing.assert_allclose(m @ Z, r + disc * (p @ Z), atol=2e-5)
+    assert not clipped.any() and (m >= 0).all()
+    # exact atoms: a terminal target r = 3 is atom 13; r = 2 with discount 1 shifts by 2 atoms
+    m, _ = _project(p[:2], np.array([3.0, 2.0]), np.array([0.0, 1.0]), method)
+    np.testing.assert_array_equal(m[0], np.eye(K)[13])
+    shifted = np.concatenate([[0.0, 0.0], p[1, :-2]])
+    shifted[-1] += p[1, -2:].sum()  # what lands beyond v_max sits on the last atom
+    np.testing.assert_allclose(m[1], shifted, atol=1e-6)
+    # beyond the bounds: everything on the edge atom
+    m, clipped = _project(p[:2], np.array([50.0, -50.0]), np.array([0.5, 0.5]), method)
+    np.testing.assert_allclose(m, np.eye(K)[[K - 1, 0]], atol=1e-6)
+    assert clipped.all()
+
+
+@pytest.mark.parametrize("method", ["scatter", "triangle"])
+def test_projection_matches_atom_loop(method):
+    rng = np.random.default_rng(1)
+    p = rng.dirichlet(np.ones(K) * 0.5, size=40)
+    r = np.concatenate([rng.uniform(-12, 12, 30), [0.0, 1.0, -3.0, 10.0, -10.0],
+                        rng.uniform(-3, 3, 5)])
+    disc = np.concatenate([rng.uniform(0, 1, 30), np.zeros(5), np.ones(5)])
+    m, clipped = _project(p, r, disc, method)
+    for s in range(40):
+        want, n_clip = ap.project_loop(p[s], r[s], disc[s], V_MIN, V_MAX)
+        np.testing.assert_allclose(m[s], want, atol=2e-6, err_msg=str(s))
+        assert clipped[s].sum() == n_clip
+
+
+# ----------------------------------------------------------------------------- reference
+
+REF_SPEC = EnvSpec((3, 5, 4), (2, 4, 3))
+REF_B = 8
+REF_HP = dict(actor_lr=3e-3, critic_lr=2e-3, gamma=0.95, tau=0.9)
+REF_SUPPORT = (-1.5, 2.5)  # raw rewards ~ N(0.5, 1.5^2): a good share of atoms clips
+REF_CFG = MAD3PGConfig(actor_hidden=(6, 5), critic_hidden=(7, 6), batch_size=REF_B,
+                       num_atoms=9, v_min=REF_SUPPORT[0], v_max=REF_SUPPORT[1],
+                       target_actions="gumbel", gumbel_temperature=0.7)
+RTOL, ATOL = 1e-9, 1e-12
+
+
+def test_update_matches_float64_reference():
+    """Projected target (with clipped atoms), cross-entropy critic step, policy gradient of
+    the expected value through the straight-through action, soft Gumbel target actions at
+    temperature 0.7, raw rewards; every real parameter entry, statistic and metric, float64
+    (rtol 1e-9, as for MADDPG)."""
+    with jax.enable_x64(True):
+        rng = np.random.default_rng(2)
+        n, a = REF_SPEC.num_agents, REF_SPEC.max_action_dim
+        st = ap.perturbed_state(LEARNER.init(jax.random.key(1), REF_CFG, REF_SPEC), rng, REF_HP)
+        bd = ap.random_batch(rng, REF_SPEC, REF_B, reward_scale=1.5)
+        draws = dict(target_gumbel=rng.gumbel(size=(n, REF_B, a)),
+                     policy_gumbel=rng.gumbel(size=(n, REF_B, a)))
+        new, metrics = jax.jit(maddpg.update_with_draws)(
+            st, ap.as_batch(bd),
+            maddpg.UpdateDraws(**{k: jnp.asarray(v) for k, v in draws.items()}))
+        ref = ap.reference_update(st, bd, draws, "categorical", REF_SUPPORT)
+        assert 0.05 < ref["metrics"]["target_clip_frac"] < 0.6
+        ap.check_against_reference(new, metrics, ref, REF_SPEC, RTOL, ATOL)
+
+
+# ----------------------------------------------------------------------------- probe game
+
+
+def test_probe_game_expected_values_fit_payoff_and_policies_find_joint_optimum():
+    """300 updates, raw rewards on the support [-1, 6] (51 atoms): each critic's expected
+    value per (b, a0, a1) cell within 0.15 of the payoff (range 5; a critic blind to o_0
+    misses a cell by 2.5; observed 0.02), and greedy joint play (a0 = b, a1 = 2). Input
+    BatchNorm off, as in the MADDPG probe (see there)."""
+    cfg = MAD3PGConfig(actor_hidden=(32, 32), critic_hidden=(32, 32), batch_size=128,
+                       norm_in=False, v_min=-1.0, v_max=6.0)
+    state, losses = ap.train_probe(LEARNER, cfg, jax.random.key(0), 300, 128)
+    assert np.all(np.isfinite(np.asarray(losses)))
+    ev = ap.probe_eval_batch(jax.random.key(1))
+    x = joint_input(ev.obs, jax.nn.one_hot(ev.actions, 3), ap.PROBE_SPEC)
+    out = maddpg.make_critic(cfg, ap.PROBE_SPEC, mad3pg.CATEGORICAL_HEAD).apply(
+        {"params": state.critic_params}, jnp.broadcast_to(x, (2,) + x.shape))
+    q = np.asarray(jax.nn.softmax(out, -1) @ mad3pg.atoms(cfg, ap.PROBE_SPEC))
+    cells = q.reshape(2, -1, 12).mean(1)
+    np.testing.assert_allclose(cells, np.broadcast_to(ap.PROBE_R, (2, 12)), atol=0.15)
+    for bit in (0, 1):
+        obs = ap.probe_batch(jax.random.key(2), 1, bit=jnp.array([bit])).obs
+        np.testing.assert_array_equal(LEARNER.act(state, obs, jax.random.key(3), False, 0),
+                                      [[bit, 2]])
+
+
+# ----------------------------------------------------------------------------- trainer
+
+
+def test_vmapped_seeds_equal_seeds_alone_and_runs_are_deterministic():
+    logs = trainer_checks.check_vmapped_matches_single(
+        ap.tiny_argv("mad3pg", "seeds=2", "seed=3", "episodes=24"), n_iters=3)
+    assert np.isfinite(logs["metrics"][2]).all()
+
+
+def test_resume_equals_uninterrupted(tmp_path):
+    s = trainer_checks.check_resume_exact(ap.tiny_argv("mad3pg", "seeds=2", "episodes=36"),
+                                          tmp_path, stop_after=2)
+    assert int(s.updates) == 12 and int(s.runs.learner.step[0]) == 12
+
+
+@pytest.mark.slow
+def test_beats_random_on_co_comm(tmp_path):
+    """600 episodes, 2 seeds, 64-wide networks, batch 256, the default support [-800, 0] and
+    raw rewards: the final-10% r_avg beats uniform random play (about -2.1 per step) by
+    >= 0.3 per step, each seed above random."""
+    trainer_checks.check_beats_random(
+        ["env=co_comm", "episodes=600", "seeds=2", "chunk_episodes=600", "algo=mad3pg",
+         "algo.actor_hidden=[64,64]", "algo.critic_hidden=[64,64]", "algo.batch_size=256"],
+        tmp_path, margin=0.3)
+
+
+# ----------------------------------------------------------------------------- FLOPs
+
+
+def test_update_flops_against_xla():
+    """As for MADDPG (band [1.0, 1.3], measured 1.17): the K = 51 atom heads add matmuls,
+    the projection's scatter adds no flops to either count."""
+    spec = TASK_SPECS["rover_tower"]
+    cfg = MAD3PGConfig(actor_hidden=(64, 64), critic_hidden=(64, 64), batch_size=64)
+    st = LEARNER.init(jax.random.key(0), cfg, spec)
+    batch = ap.as_batch({k: np.asarray(v, np.float32) if k != "actions" else v
+                         for k, v in ap.random_batch(np.random.default_rng(0), spec, 64).items()})
+    # the lowered module's count (no compile, CI time): it equals the compiled one's within
+    # 1% here (1.173 vs 1.183, measured); tests/test_algo_maddpg.py uses the compiled count
+    cost = jax.jit(LEARNER.update_step).lower(st, batch, jax.random.key(1)).cost_analysis()
+    cost = cost[0] if isinstance(cost, list | tuple) else cost
+    ratio = cost["flops"] / mad3pg.update_flops(cfg, spec, 64)["total"]
+    assert 1.0 <= ratio <= 1.3, ratio
