@@ -96,6 +96,11 @@ def test_presets_and_overrides():
     assert cli.parse_args(["algo=c2e_average"]).learner_config().target_mode == "mean"
     assert cli.parse_args(["algo=c2e_no_cl"]).learner_config().contrastive_weight == 0.0
     assert cli.parse_args(["env=co_tc"]).T == 100
+    # an optional field goes back to None from the command line
+    c = cli.parse_args(["algo.contrastive_batch=256"]).learner_config()
+    assert c.contrastive_batch == 256
+    assert cli.parse_args(["algo.contrastive_batch=none"]).learner_config().contrastive_batch \
+        is None
     # episodes are counted as MAAC counts them: ceil(episodes / n_envs) iterations
     assert cli.parse_args(["episodes=1205"]).num_iterations == 101
 

@@ -58,7 +58,10 @@ def _describe(tp) -> str:
 
 
 def parse_value(key: str, raw: str, tp) -> Any:
-    """Convert the string `raw` of `key` to the type `tp` or raise a one-line ConfigError."""
+    """Convert the string `raw` of `key` to the type `tp` or raise a one-line ConfigError.
+    An optional field (``X | None``) also takes ``none`` / ``null``."""
+    if _strip_optional(tp) is not tp and raw.strip().lower() in ("none", "null"):
+        return None
     tp = _strip_optional(tp)
     origin = typing.get_origin(tp)
     s = raw.strip()
