@@ -140,12 +140,16 @@ def test_invalid_values_name_the_field(cls, kwargs, field):
 
 
 def test_epsilon_schedule_at_the_checkpoints():
-    """§11.6: eps(0) = 1, eps(25 000) = 0.525, eps(>= 50 000) = 0.05 (t over all envs)."""
+    """§11.6: eps(0) = 1, eps(25 000) = 0.525, eps(>= 50 000) = 0.05 (t over all envs).
+
+    start - (start - end) * frac is a difference of terms of magnitude 1 in float32, so its
+    rounding is a few ulps of 1 (eps_f32 = 1.2e-7), whether or not XLA fuses it into an FMA:
+    atol 4 ulps of 1."""
     hp = vl.default_hparams(VDNConfig())
     eps = jax.jit(jax.vmap(lambda t: losses.epsilon(t, hp.epsilon_start, hp.epsilon_end,
                                                     hp.epsilon_anneal)))
     got = eps(jnp.asarray([0, 25_000, 50_000, 200_000, 2**30], jnp.int32))
-    np.testing.assert_allclose(got, [1.0, 0.525, 0.05, 0.05, 0.05], rtol=1e-6)
+    np.testing.assert_allclose(got, [1.0, 0.525, 0.05, 0.05, 0.05], rtol=0, atol=4.8e-7)
 
 
 def test_random_actions_are_uniform_over_valid_actions():

@@ -1,0 +1,17 @@
+"""Session set-up of the test suite.
+
+The suite is compile-bound (hundreds of small XLA programs, most of them run for well under a
+second), so it compiles with XLA's backend optimisation level 0, which halves the compile time
+at a small cost in run time (docs/testing.md). The tests compare the same program run twice
+bitwise and different programs within float32-rounding tolerances, both of which hold at any
+optimisation level. ``C2E_TEST_XLA_OPT=default`` keeps XLA's default level (`make
+test-portable` does). Subprocesses started by the tests inherit the setting through
+``XLA_FLAGS``. This must run before JAX is imported, which conftest.py does.
+"""
+
+import os
+
+if os.environ.get("C2E_TEST_XLA_OPT", "0") != "default":
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_backend_optimization_level" not in flags:
+        os.environ["XLA_FLAGS"] = f"{flags} --xla_backend_optimization_level=0".strip()
