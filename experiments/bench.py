@@ -17,7 +17,20 @@ SECTIONS = ("experiments.bench_env", "experiments.bench_update", "experiments.be
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    only = [a.split("=", 1)[1] for a in argv if a.startswith("only=")]
+    names = tuple(n.rsplit(".", 1)[1].removeprefix("bench_") for n in SECTIONS)
+    if any(a in ("-h", "--help") for a in argv):
+        print(f"{__doc__}\nusage: python -m experiments.bench [only=SECTION[,SECTION]] "
+              f"(sections: {', '.join(names)})")
+        return 0
+    only: list[str] = []
+    for a in argv:
+        if not a.startswith("only="):
+            raise SystemExit(f"bench: unknown argument {a!r}; accepted: only=SECTION[,SECTION] "
+                             f"with SECTION in {names}, or --help")
+        only += [x for x in a.split("=", 1)[1].split(",") if x]
+    for o in only:
+        if o not in names:
+            raise SystemExit(f"bench: unknown section {o!r}; accepted: {', '.join(names)}")
     results: dict = {}
     errors: dict = {}
     for name in SECTIONS:

@@ -27,3 +27,20 @@ def test_update_flops_matches_xla_cost_analysis(task, extra):
                                           jax.random.key(2)).compile()
     ratio = xla_flops(compiled) / update_flops(cfg, spec, b)["total"]
     assert 1.0 <= ratio <= 1.25, ratio
+
+
+def test_bench_cli_rejects_unknown_arguments_before_running(capsys):
+    """`python -m experiments.bench --help` prints usage and runs nothing; a stray argument
+    or section is a one-line error naming the accepted values (no section runs: no
+    `[bench] section` line on stderr)."""
+    import pytest
+
+    from experiments import bench
+
+    assert bench.main(["--help"]) == 0
+    assert "only=SECTION" in capsys.readouterr().out
+    for bad, word in ((["bogus"], "unknown argument 'bogus'"), (["only=foo"], "'foo'")):
+        with pytest.raises(SystemExit) as e:
+            bench.main(bad)
+        assert word in str(e.value) and "env" in str(e.value) and "\n" not in str(e.value)
+    assert "[bench] section" not in capsys.readouterr().err
