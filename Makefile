@@ -20,13 +20,13 @@ install: $(STAMP)
 test: $(STAMP)
 	$(VPY) -m pytest tests
 
-# the whole suite twice more, at XLA's default optimisation level (make test compiles at level
-# 0, tests/conftest.py) and with its CPU code generation capped at AVX2 and at SSE4.2: results
-# must not depend on the instruction set or the optimisation level (tolerances that hold on
-# any x86-64 CPU)
+# the whole suite twice more: at XLA's default optimisation level with its CPU code generation
+# capped at AVX2, then at level 0 (as make test, tests/conftest.py) capped at SSE4.2. Results
+# must depend neither on the instruction set nor on the optimisation level (tolerances that
+# hold on any x86-64 CPU, docs/testing.md)
 test-portable: $(STAMP)
 	C2E_TEST_XLA_OPT=default XLA_FLAGS="$(XLA_FLAGS) --xla_cpu_max_isa=AVX2" $(VPY) -m pytest tests
-	C2E_TEST_XLA_OPT=default XLA_FLAGS="$(XLA_FLAGS) --xla_cpu_max_isa=SSE4_2" $(VPY) -m pytest tests
+	XLA_FLAGS="$(XLA_FLAGS) --xla_cpu_max_isa=SSE4_2" $(VPY) -m pytest tests
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
