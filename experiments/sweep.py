@@ -7,7 +7,11 @@ Each variant is its own compiled program (K and the InfoNCE branch are structura
 one after the other with its seeds vmapped, into ``OUT/<algo>/``. A variant whose run
 directory already finished is reused; an interrupted one is resumed. Writes
 ``OUT/table.md``, ``OUT/table.csv`` (r_avg, r_std over seeds, r_std within seeds, #Ep,
-wall time) and ``OUT/curves.png`` (all variants, mean +- std over seeds).
+wall time; the reward at given episodes, the area under the curve, episodes and wall seconds
+to reward thresholds: `curve_stats`) and ``OUT/curves.png`` (all variants, mean +- std over
+seeds). ``python -m experiments.sweep report=DIR [algos=[...]] [at=[1000,2000,3000]]
+[thresholds=[-0.45,-0.35,-0.3]] [window=300]`` only (re)writes the report of finished run
+directories ``DIR/<algo>/`` (also a campaign's ``CAMPAIGN/<task>/``).
 """
 
 from __future__ import annotations
@@ -15,8 +19,11 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
+import math
 import os
 import sys
+
+import numpy as np
 
 from c2e_jax import algos
 from c2e_jax.train import outputs
@@ -24,6 +31,54 @@ from c2e_jax.train.checkpoint import CheckpointError
 from c2e_jax.train.config import ConfigError
 
 DEFAULT_ALGOS = ("c2e", "c2e_no_en", "c2e_no_cl", "c2e_no_en_cl")
+DEFAULT_AT = (1000, 2000, 3000)
+DEFAULT_THRESHOLDS = (-0.45, -0.35, -0.30)
+DEFAULT_WINDOW = 300
+
+
+def curve_stats(curves: list[tuple[np.ndarray, np.ndarray, np.ndarray]], at=DEFAULT_AT,
+                thresholds=DEFAULT_THRESHOLDS, window: int = DEFAULT_WINDOW) -> dict:
+    """Learning-curve statistics of one algorithm over its seeds (issue 9's table).
+
+    curves: per seed (episode [n] int, reward_per_step [n], wall_s [n]), rows in episode
+    order, one row per iteration (``episode`` = episodes done after it). Returns
+      ``r_at``: {e: (mean, std over seeds)} of each seed's mean reward over the rows whose
+        episode lies in (e - window, e], for every e in ``at`` the runs reached (else absent);
+      ``auc``: (mean, std over seeds) of each seed's mean reward over all its rows, i.e. the
+        area under the curve divided by its length (rows are equally spaced in episodes);
+      ``ep_to``: {thr: episodes} the first row end at which the mean-over-seeds curve,
+        smoothed by a trailing mean over ``window`` episodes, is >= thr (None if never);
+      ``wall_to``: {thr: seconds} the mean over seeds of ``wall_s`` at that row.
+    Seeds must share their episode grid (one vmapped program: they do).
+    """
+    eps = curves[0][0]
+    for ep, _, _ in curves:
+        if len(ep) != len(eps) or not np.array_equal(ep, eps):
+            raise ValueError("curve_stats: the seeds' episode grids differ")
+    rew = np.stack([c[1] for c in curves])            # [S, n]
+    wall = np.stack([c[2] for c in curves])
+    out = {"r_at": {}, "ep_to": {}, "wall_to": {}}
+    for e in at:
+        sel = (eps > e - window) & (eps <= e)
+        if eps[-1] >= e and sel.any():
+            per_seed = rew[:, sel].mean(axis=1)
+            out["r_at"][e] = (float(per_seed.mean()), float(per_seed.std()))
+    per_seed_auc = rew.mean(axis=1)
+    out["auc"] = (float(per_seed_auc.mean()), float(per_seed_auc.std()))
+    mean_curve = rew.mean(axis=0)
+    step = float(eps[1] - eps[0]) if len(eps) > 1 else float(window)
+    k = max(1, int(round(window / step)))
+    smooth = np.array([mean_curve[max(0, j - k + 1):j + 1].mean() for j in range(len(eps))])
+    for thr in thresholds:
+        hit = np.nonzero(smooth[k - 1:] >= thr)[0] if len(eps) >= k else np.array([], int)
+        j = int(hit[0]) + k - 1 if len(hit) else None
+        out["ep_to"][thr] = None if j is None else int(eps[j])
+        out["wall_to"][thr] = None if j is None else float(wall[:, j].mean())
+    return out
+
+
+def _fmt(v, spec=".3f") -> str:
+    return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, spec)
 
 
 def parse(argv: list[str]) -> tuple[list[str], str, list[str]]:
@@ -76,36 +131,64 @@ def run(argv: list[str]) -> dict:
     return report(out, algos, env)
 
 
-def report(out: str, algos: list[str], env: str) -> dict:
+def report(out: str, algos: list[str], env: str, at=DEFAULT_AT,
+           thresholds=DEFAULT_THRESHOLDS, window: int = DEFAULT_WINDOW) -> dict:
     table, groups = [], {}
     for algo in algos:
         d = os.path.join(out, algo)
         s = json.load(open(os.path.join(d, "summary.json")))
         a = s["points"][0]["across_seeds"]
-        table.append({"algo": algo, "r_avg": a["r_avg"], "r_std": a["r_std"],
-                      "r_std_within": a["r_std_within"], "ep_converged": a["ep_converged"],
-                      "seeds": a["n_seeds"], "episodes": s["episodes_done"],
-                      "wall_s": round(s["wall_s"], 1)})
         rows = outputs.read_csv(os.path.join(d, "metrics.csv"))
         seeds = sorted({r["seed"] for r in rows})
         groups[algo] = [outputs.curve(rows, sd, 0) for sd in seeds]
+        walls = []
+        for sd in seeds:
+            sel = sorted((r for r in rows if r["seed"] == sd and r["point"] == 0),
+                         key=lambda r: r["episode"])
+            walls.append(np.array([r.get("wall_s", math.nan) for r in sel], np.float64))
+        seed_curves = [(ep, rw, wl) for (ep, rw), wl in zip(groups[algo], walls, strict=True)]
+        cs = curve_stats(seed_curves, at, thresholds, window)
+        row = {"algo": algo, "r_avg": a["r_avg"], "r_std": a["r_std"],
+               "r_std_within": a["r_std_within"], "ep_converged": a["ep_converged"],
+               "seeds": a["n_seeds"], "episodes": s["episodes_done"],
+               "wall_s": round(s["wall_s"], 1), "auc": cs["auc"][0], "auc_std": cs["auc"][1]}
+        for e in at:
+            m, sd_ = cs["r_at"].get(e, (math.nan, math.nan))
+            row[f"r_at_{e}"], row[f"r_at_{e}_std"] = m, sd_
+        for thr in thresholds:
+            row[f"ep_to_{thr:g}"] = cs["ep_to"][thr]
+            row[f"wall_s_to_{thr:g}"] = cs["wall_to"][thr]
+        table.append(row)
     cols = list(table[0])
     with open(os.path.join(out, "table.csv"), "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=cols)
         w.writeheader()
         w.writerows(table)
-    lines = [f"# {env}: C2E-MARL and ablations", "",
+    at_h = " | ".join(f"r @ {e}" for e in at)
+    thr_h = " | ".join(f"ep (s) to {t:g}" for t in thresholds)
+    lines = [f"# {env}: per-step reward by algorithm", "",
              "r_avg: mean over seeds of the mean reward_per_step over the final 10% of "
              "episodes; r_std: std over seeds; r_std_within: mean over seeds of the std over "
              "those episodes; #Ep: median first episode reaching 90% of the improvement "
-             "(docs/metrics.md).", "",
-             "| algo | r_avg | r_std | r_std_within | #Ep | seeds | episodes | wall s |",
-             "|---|---|---|---|---|---|---|---|"]
+             f"(docs/metrics.md). r @ e: mean ± std over seeds of the mean over episodes "
+             f"(e - {window}, e]; AUC: mean ± std over seeds of the mean over all episodes; "
+             f"ep (s) to thr: first episode at which the mean-over-seeds curve, averaged over "
+             f"the trailing {window} episodes, reaches thr, with the wall seconds of the run "
+             "at that point (`experiments.sweep.curve_stats`).", "",
+             f"| algo | r_avg | r_std | r_std_within | #Ep | seeds | episodes | wall s | {at_h} "
+             f"| AUC | {thr_h} |",
+             "|---|---|---|---|---|---|---|---|" + "---|" * (len(at) + 1 + len(thresholds))]
     for r in table:
         ep = "-" if r["ep_converged"] is None else f"{r['ep_converged']:.0f}"
+        ats = " | ".join(f"{_fmt(r[f'r_at_{e}'])} ± {_fmt(r[f'r_at_{e}_std'])}"
+                         if not math.isnan(r[f"r_at_{e}"]) else "-" for e in at)
+        thrs = " | ".join(
+            "-" if r[f"ep_to_{t:g}"] is None
+            else f"{r[f'ep_to_{t:g}']} ({_fmt(r[f'wall_s_to_{t:g}'], '.0f')})"
+            for t in thresholds)
         lines.append(f"| {r['algo']} | {r['r_avg']:.4f} | {r['r_std']:.4f} | "
                      f"{r['r_std_within']:.4f} | {ep} | {r['seeds']} | {r['episodes']} | "
-                     f"{r['wall_s']} |")
+                     f"{r['wall_s']} | {ats} | {r['auc']:.3f} ± {r['auc_std']:.3f} | {thrs} |")
     with open(os.path.join(out, "table.md"), "w") as f:
         f.write("\n".join(lines) + "\n")
     outputs.plot_curves(os.path.join(out, "curves.png"), groups,
@@ -114,13 +197,60 @@ def report(out: str, algos: list[str], env: str) -> dict:
     return {"table": table}
 
 
+def _floats(a: str) -> tuple[float, ...]:
+    key, val = a.split("=", 1)
+    try:
+        return tuple(float(x) for x in val.strip("[]").split(",") if x.strip())
+    except ValueError:
+        raise ConfigError(
+            f"{key}: expected a list of numbers like [1000,2000], got {val!r}") from None
+
+
+def report_only(argv: list[str]) -> dict:
+    """``report=DIR [algos=[...]] [at=[...]] [thresholds=[...]] [window=N]``: the report of
+    the finished run directories DIR/<algo>/ (default: every such directory)."""
+    out, chosen, at, thr, window = "", None, DEFAULT_AT, DEFAULT_THRESHOLDS, DEFAULT_WINDOW
+    for a in argv:
+        if a.startswith("report="):
+            out = a.split("=", 1)[1]
+        elif a.startswith("algos="):
+            chosen = [x.strip() for x in a.split("=", 1)[1].strip("[]").split(",") if x.strip()]
+        elif a.startswith("at="):
+            at = tuple(int(x) for x in _floats(a))
+        elif a.startswith("thresholds="):
+            thr = _floats(a)
+        elif a.startswith("window="):
+            (w,) = _floats(a) or (0,)
+            window = int(w)
+            if window < 1:
+                raise ConfigError(f"window: must be an int >= 1 episodes, got {w}")
+        else:
+            raise ConfigError(f"{a.split('=')[0]}: not accepted with report= (accepted: "
+                              "report=, algos=, at=, thresholds=, window=)")
+    if not os.path.isdir(out):
+        raise ConfigError(f"report: {out!r} is not a directory")
+    found = sorted(x for x in os.listdir(out)
+                   if os.path.exists(os.path.join(out, x, "summary.json")))
+    chosen = found if chosen is None else chosen
+    missing = [x for x in chosen if x not in found]
+    if missing or not chosen:
+        raise ConfigError(f"report: no finished run (summary.json) for {missing or 'any algo'} "
+                          f"in {out}; found: {', '.join(found) or 'none'}")
+    conf = json.load(open(os.path.join(out, chosen[0], "config.json")))
+    env = conf.get("train", conf).get("env", "?")
+    return report(out, chosen, env, at, thr, window)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if any(a in ("-h", "--help", "help") for a in argv):
         print(__doc__)
         return 0
     try:
-        run(argv)
+        if any(a.startswith("report=") for a in argv):
+            report_only(argv)
+        else:
+            run(argv)
     except (ConfigError, CheckpointError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

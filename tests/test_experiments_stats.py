@@ -140,3 +140,28 @@ def test_paper_values_copied_from_the_tables():
     assert paper_values.paper_value("unknown", "co_comm") is None
     assert len(paper_values.TABLE2) == 11
     assert all(set(v) == {"rover_tower", "co_comm", "co_tc"} for v in paper_values.TABLE2.values())
+
+
+def test_sweep_curve_stats_against_hand_computed_values():
+    """`experiments.sweep.curve_stats` on two seeds with rows every 100 episodes: the reward
+    at e is the mean over (e - window, e], AUC the mean over all rows, the episodes (and
+    wall seconds) to a threshold come from the trailing-window mean of the seed mean."""
+    from experiments.sweep import curve_stats
+
+    ep = np.arange(100, 1001, 100)                        # 10 rows
+    a = np.linspace(-1.0, -0.1, 10)                       # -1.0, -0.9, ..., -0.1
+    b = a - 0.2
+    wall = np.arange(1.0, 11.0) * 10
+    cs = curve_stats([(ep, a, wall), (ep, b, wall + 2)], at=(500, 1000, 2000),
+                     thresholds=(-0.55, -0.2, 0.5), window=300)
+    # (200, 500]: rows 300, 400, 500 -> a: -0.8, -0.7, -0.6 (mean -0.7); b: -0.9
+    np.testing.assert_allclose(cs["r_at"][500], (-0.8, 0.1), atol=1e-12)
+    np.testing.assert_allclose(cs["r_at"][1000], (-0.3, 0.1), atol=1e-12)
+    assert 2000 not in cs["r_at"]                         # never reached
+    np.testing.assert_allclose(cs["auc"], (-0.65, 0.1), atol=1e-12)
+    # mean curve m_j = a_j - 0.1 = -1.1 + 0.1 j; trailing 3-row mean at row j = m_{j-1}:
+    # first >= -0.55 at j = 7 (m_6 = -0.5) -> episode 800, wall mean (80 + 82) / 2 = 81
+    assert cs["ep_to"][-0.55] == 800 and cs["wall_to"][-0.55] == 81.0
+    assert cs["ep_to"][-0.2] is None and cs["ep_to"][0.5] is None   # max smoothed -0.3
+    with pytest.raises(ValueError, match="grids differ"):
+        curve_stats([(ep, a, wall), (ep[:-1], b[:-1], wall[:-1])])
