@@ -234,7 +234,7 @@ def test_resume_equals_uninterrupted_and_evaluates(tmp_path):
 @pytest.mark.slow
 def test_beats_random_on_co_comm(tmp_path):
     """600 episodes, 2 seeds, 64-wide networks, batch 256: the final-10% r_avg beats uniform
-    random play (about -2.1 per step, measured in the test) by >= 0.3 per step, each seed
+    random play (-1.63 per step, measured in the test) by >= 0.3 per step, each seed
     above random."""
     trainer_checks.check_beats_random(
         ["env=co_comm", "episodes=600", "seeds=2", "chunk_episodes=600", "algo=maddpg",
