@@ -124,11 +124,18 @@ def test_ctrl_c_writes_checkpoint_and_same_command_resumes(tmp_path, monkeypatch
             os.kill(os.getpid(), signal.SIGINT)
 
     monkeypatch.setattr(train_mod.Progress, "update", fake_update)
-    cfg, resume = train_mod.resolve(argv)
-    assert not resume
-    s = train_mod.train(cfg, learner=train_fakes.LEARNER, quiet=True)
+    # Python's own handler, whatever the test process inherited (a shell starting it in the
+    # background with `&` or nohup ignores SIGINT, and Python then installs none)
+    inherited = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        cfg, resume = train_mod.resolve(argv)
+        assert not resume
+        s = train_mod.train(cfg, learner=train_fakes.LEARNER, quiet=True)
+        # the trainer restores the handler it found
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    finally:
+        signal.signal(signal.SIGINT, inherited)
     assert s["interrupted"] and s["episodes_done"] == 12 and ck.steps(str(tmp_path)) == [1]
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
     # the same command again continues the run; a different one is refused
     cfg2, resume2 = train_mod.resolve(argv)
     assert resume2 and cfg2 == dataclasses.replace(cfg, resume=str(tmp_path))
