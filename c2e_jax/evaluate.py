@@ -65,8 +65,11 @@ def load_run(run_dir: str, step: int = -1):
     return tr, state, step
 
 
-def play(env, learner, lstate, key, episodes: int, explore: bool, keep_states: bool = False):
-    """Play `episodes` episodes in parallel; returns (rewards [T, E, N], states or None)."""
+def rollout(env, learner, lstate, key, episodes: int, explore: bool) -> dict:
+    """Play `episodes` episodes in parallel with `learner.act`; returns the trace
+    {"obs": [T, E, N, D] (observed before acting), "actions": int32 [T, E, N],
+    "rewards": [T, E, N], "states": env states [T, E, ...] (before each step)}. Call it
+    under `jax.jit`: outputs the caller drops are never computed."""
     import jax
 
     T = int(env.episode_length)
@@ -77,11 +80,17 @@ def play(env, learner, lstate, key, episodes: int, explore: bool, keep_states: b
         obs, es = c
         ka, ke = jax.random.split(k)
         a = learner.act(lstate, obs, ka, explore, T_EVAL)
-        obs, es2, rew, _d, _i = jax.vmap(env.step)(jax.random.split(ke, episodes), es, a)
-        return (obs, es2), (rew, es if keep_states else None)
+        obs2, es2, rew, _d, _i = jax.vmap(env.step)(jax.random.split(ke, episodes), es, a)
+        return (obs2, es2), {"obs": obs, "actions": a, "rewards": rew, "states": es}
 
-    _, (rews, states) = jax.lax.scan(step, (obs, es), jax.random.split(ks, T))
-    return rews, states
+    _, trace = jax.lax.scan(step, (obs, es), jax.random.split(ks, T))
+    return trace
+
+
+def play(env, learner, lstate, key, episodes: int, explore: bool, keep_states: bool = False):
+    """Play `episodes` episodes in parallel; returns (rewards [T, E, N], states or None)."""
+    trace = rollout(env, learner, lstate, key, episodes, explore)
+    return trace["rewards"], (trace["states"] if keep_states else None)
 
 
 def evaluate(run_dir: str, episodes: int = 12, index: int = 0, step: int = -1, seed: int = 0,

@@ -26,7 +26,6 @@ report of an interrupted-and-resumed campaign equals that of an uninterrupted on
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import os
 import sys
@@ -87,17 +86,9 @@ class CellData:
         return 0 if self.config is None else int(self.config["resolved"]["episodes"])
 
 
-def _read_json(path: str):
-    try:
-        with open(path) as f:
-            return json.load(f)
-    except (OSError, ValueError):
-        return None
-
-
 def load_campaign(out: str) -> dict:
     """campaign.json of `out` (ConfigError if there is none)."""
-    man = _read_json(os.path.join(out, "campaign.json"))
+    man = outputs.read_json(os.path.join(out, "campaign.json"))
     if man is None:
         raise ConfigError(f"DIR={out!r}: no campaign.json there; run python -m experiments.run "
                           "EXPERIMENT out=DIR first")
@@ -110,7 +101,7 @@ def load_cell(out: str, key: str, entry: dict) -> CellData:
     rows = []
     if os.path.exists(os.path.join(d, "metrics.csv")):
         rows = outputs.read_csv(os.path.join(d, "metrics.csv"))
-    saved = _read_json(os.path.join(d, "summary.json"))
+    saved = outputs.read_json(os.path.join(d, "summary.json"))
     if saved is not None and not saved.get("interrupted", True):
         status = "done"
     else:
@@ -119,7 +110,7 @@ def load_cell(out: str, key: str, entry: dict) -> CellData:
                     kind=entry["kind"], roles=entry.get("roles", {}),
                     experiments=entry.get("experiments", []), dir=d, status=status,
                     rows=rows, summary=stats.cell_summary(rows) if rows else None,
-                    saved=saved, config=_read_json(os.path.join(d, "config.json")))
+                    saved=saved, config=outputs.read_json(os.path.join(d, "config.json")))
 
 
 def load_cells(out: str, man: dict) -> dict[str, CellData]:
@@ -501,23 +492,10 @@ def plot_sensitivity(path: str, rows: list[dict], title: str, figures: dict) -> 
 # ------------------------------------------------------------------------------ Fig. 5
 def gather_states(env, learner, lstate, key, episodes: int):
     """Play `episodes` greedy episodes; returns (obs [T, E, N, D], actions [T, E, N])."""
-    import jax
+    from c2e_jax.evaluate import rollout
 
-    from c2e_jax.evaluate import T_EVAL
-
-    T = int(env.episode_length)
-    kr, ks = jax.random.split(key)
-    obs, es = jax.vmap(env.reset)(jax.random.split(kr, episodes))
-
-    def step(c, k):
-        obs, es = c
-        ka, ke = jax.random.split(k)
-        a = learner.act(lstate, obs, ka, False, T_EVAL)
-        obs2, es2, _r, _d, _i = jax.vmap(env.step)(jax.random.split(ke, episodes), es, a)
-        return (obs2, es2), (obs, a)
-
-    _, (o, a) = jax.lax.scan(step, (obs, es), jax.random.split(ks, T))
-    return o, a
+    trace = rollout(env, learner, lstate, key, episodes, explore=False)
+    return trace["obs"], trace["actions"]
 
 
 def ensemble_q(tr, lstate, obs, actions):
@@ -579,8 +557,8 @@ def fig5_for_cell(run_dir: str, **kw) -> dict:
     """``run_dir/fig5.json``: cached diagnostics (recomputed when the run has moved on);
     {"skipped": reason} for cells without an attention ensemble or a checkpoint."""
     path = os.path.join(run_dir, "fig5.json")
-    summ = _read_json(os.path.join(run_dir, "summary.json"))
-    cached = _read_json(path)
+    summ = outputs.read_json(os.path.join(run_dir, "summary.json"))
+    cached = outputs.read_json(path)
     if cached and summ and cached.get("episode") == summ.get("episodes_done"):
         return cached
     from c2e_jax.train.checkpoint import CheckpointError

@@ -320,14 +320,6 @@ def program_dict(cfg: TrainConfig) -> dict:
     return d
 
 
-def _read_json(path: str):
-    try:
-        with open(path) as f:
-            return json.load(f)
-    except (OSError, ValueError):
-        return None
-
-
 def _has_checkpoint(d: str) -> bool:
     ck = os.path.join(d, "checkpoints")
     return os.path.isdir(ck) and any(n.isdigit() for n in os.listdir(ck))
@@ -346,10 +338,10 @@ def cell_status(cell: Cell) -> tuple[str, dict | None]:
     from c2e_jax.train.cli import parse_args
 
     d = _cell_dir(cell)
-    saved = _read_json(os.path.join(d, "config.json"))
+    saved = outputs.read_json(os.path.join(d, "config.json"))
     if saved is None:
         return "new", None
-    summ = _read_json(os.path.join(d, "summary.json"))
+    summ = outputs.read_json(os.path.join(d, "summary.json"))
     finished = summ is not None and not summ.get("interrupted", True)
     want = program_dict(parse_args(list(cell.argv)))
     have = program_dict(TrainConfig.from_dict(saved["train"]))
@@ -420,7 +412,7 @@ def progress_line(exp: str, n_done: int, n_total: int, eta: float, note: str) ->
 def update_manifest(opts: Options, cells: list[Cell]) -> dict:
     """Merge this experiment's cells into OUT/campaign.json (read by experiments.report)."""
     path = os.path.join(opts.out, "campaign.json")
-    man = _read_json(path) or {"experiments": {}, "cells": {}}
+    man = outputs.read_json(path) or {"experiments": {}, "cells": {}}
     man["budget"] = opts.budget
     man["experiments"][opts.experiment] = {
         "tasks": list(opts.tasks), "algos": list(opts.algos), "cells": [c.key for c in cells],
@@ -469,7 +461,7 @@ def run(argv: list[str]) -> int:
     for c in cells:
         st, s = status[c.key]
         if st == "done":
-            cfg = TrainConfig.from_dict(_read_json(os.path.join(_cell_dir(c), "config.json"))
+            cfg = TrainConfig.from_dict(outputs.read_json(os.path.join(_cell_dir(c), "config.json"))
                                         ["train"])
             finished.append((float(s["wall_s"]), _work(cfg, s["episodes_done"])))
             done_keys.add(c.key)

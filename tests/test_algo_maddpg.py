@@ -219,16 +219,12 @@ def test_probe_game_critics_fit_payoff_and_policies_find_joint_optimum():
 def test_resume_equals_uninterrupted_and_evaluates(tmp_path):
     """Exact resume (every leaf, metrics.csv), the run directory's files, then
     `c2e_jax.evaluate` of the finished run: the greedy and the Gumbel-sampled returns are
-    finite (evaluate restores the checkpoint through the registry, as a user does)."""
-    from c2e_jax import evaluate
-
+    finite (`trainer_checks.check_evaluates`)."""
     s = trainer_checks.check_resume_exact(ap.tiny_argv("maddpg", "seeds=2", "episodes=36"),
                                           tmp_path, stop_after=2)
     assert int(s.updates) == 12 and int(s.runs.learner.step[0]) == 12
     trainer_checks.run_dir_files_ok(tmp_path / "full")
-    res = evaluate.evaluate(str(tmp_path / "full"), episodes=3)
-    for mode in ("greedy", "stochastic"):
-        assert np.isfinite(res[f"{mode}_reward_per_step"]), res
+    trainer_checks.check_evaluates(tmp_path / "full")
 
 
 @pytest.mark.slow

@@ -30,8 +30,6 @@ import numpy as np
 import pytest
 import trainer_checks
 
-from c2e_jax import evaluate
-
 MARGIN = 0.5
 BASE = ["env=co_comm", "seeds=2", "seed=3", "chunk_episodes=60", "buffer_capacity=3000",
         "algo.hidden=[64,64]", "algo.batch_size=256",
@@ -56,9 +54,7 @@ def test_resume_is_exact_and_evaluates(name, tmp_path):
     assert int(s.runs.learner.step[0]) == int(s.updates) > 20
     trainer_checks.run_dir_files_ok(tmp_path / "full")
     if name in ("iql", "mmd_mix"):      # the scalar and the particle utilities of `act`
-        res = evaluate.evaluate(str(tmp_path / "full"), episodes=4)
-        for mode in ("greedy", "stochastic"):
-            assert np.isfinite(res[f"{mode}_reward_per_step"])
+        trainer_checks.check_evaluates(tmp_path / "full", episodes=4)
 
 
 @pytest.mark.slow

@@ -43,6 +43,8 @@ def expected(rs):
 @pytest.mark.parametrize("backend", ["builtin", "tensorboardX"])
 def test_tensorboard_rows_read_back(tmp_path, backend):
     if backend == "tensorboardX":
+        # tensorboardX is the optional `tensorboard` extra: `make install` (and so `make
+        # test` and CI) always installs it; only a bare `pip install -e .[dev]` skips here
         pytest.importorskip("tensorboardX")
     d = str(tmp_path / "tb")
     rs = rows()
@@ -78,6 +80,8 @@ def test_tensorboard_sweep_runs_and_protobuf(tmp_path):
                                                       (24, pytest.approx(0.1))]
     assert got == expected(rs)
     # the built-in records parse as tensorflow Event protobufs (tensorboardX's copy)
+    # the protobuf definitions ship with the optional tensorboardX extra (always installed
+    # by `make install`); without it only this cross-check is skipped
     pb = pytest.importorskip("tensorboardX.proto.event_pb2")
     f = next(os.path.join(r, n) for r, _, fs in os.walk(d) for n in fs)
     evs = [pb.Event.FromString(x) for x in tblog.read_records(f)]

@@ -167,6 +167,17 @@ def check_beats_random(argv: list[str], tmp_path, margin: float, learner=None) -
     return summary
 
 
+def check_evaluates(run_dir, episodes: int = 3) -> dict:
+    """`c2e_jax.evaluate` of a finished run directory (the checkpoint restored through the
+    registry, as a user does): the greedy and the exploring returns are finite."""
+    from c2e_jax import evaluate
+
+    res = evaluate.evaluate(str(run_dir), episodes=episodes)
+    for mode in ("greedy", "stochastic"):
+        assert np.isfinite(res[f"{mode}_reward_per_step"]), res
+    return res
+
+
 def run_dir_files_ok(out_dir) -> None:
     for name in ("config.json", "summary.json", "curves.png", "metrics.csv"):
         assert os.path.getsize(os.path.join(out_dir, name)) > 0, name

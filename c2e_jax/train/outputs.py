@@ -86,6 +86,16 @@ def _fmt(v):
     return v
 
 
+def read_json(path: str):
+    """The JSON document at ``path``, or None when it is missing or unreadable (a run
+    directory still being written, or a file another tool truncated)."""
+    try:
+        with open(path) as f:
+            return json.load(f)
+    except (OSError, ValueError):
+        return None
+
+
 def read_csv(path: str) -> list[dict]:
     with open(path, newline="") as f:
         rows = list(csv.DictReader(f))
