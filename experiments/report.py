@@ -553,6 +553,11 @@ def ensemble_diagnostics(run_dir: str, agent: int = 0, n_states: int = 1024, see
             "member_std_mean": float(q[..., :n_act].std(axis=0).mean())}
 
 
+def _relative_to(out: str, msg: str) -> str:
+    """`msg` with the campaign directory's absolute path written as DIR (for report.md)."""
+    return msg.replace(os.path.abspath(out), "DIR")
+
+
 def fig5_for_cell(run_dir: str, **kw) -> dict:
     """``run_dir/fig5.json``: cached diagnostics (recomputed when the run has moved on);
     {"skipped": reason} for cells without an attention ensemble or a checkpoint."""
@@ -736,7 +741,7 @@ def build(out: str, gif: bool = True, fig5: bool = True, reps: int = stats.REPS,
         md += ["", "## Sensitivity (Fig. 7)", "", *_md_plain(srows, scols)]
     # ---- Fig. 5 and GIFs of the C2E cells
     tasks_all = list(dict.fromkeys(c.task for c in cells.values()))
-    evals = []
+    evals, skipped = [], []
     for task in tasks_all:
         c = _pick_c2e(cells, task)
         if c is None:
@@ -744,7 +749,10 @@ def build(out: str, gif: bool = True, fig5: bool = True, reps: int = stats.REPS,
         tl = paper_values.TASK_LABELS.get(task, task)
         if fig5:
             diag = fig5_for_cell(c.dir, seed=seed)
-            if "skipped" not in diag:
+            if "skipped" in diag:
+                skipped.append(f"{tl}: no Fig. 5 diagnostics of {c.key} "
+                               f"({_relative_to(out, diag['skipped'])})")
+            else:
                 name = f"fig5_{task}.png"
                 plot_fig5(os.path.join(rep, name), diag, c,
                           f"{tl}: ensemble diagnostics of C2E-MARL (Fig. 5)", figures, reps,
@@ -752,9 +760,15 @@ def build(out: str, gif: bool = True, fig5: bool = True, reps: int = stats.REPS,
                 fig_md.append(_figure_md(name, figures))
         if gif:
             from c2e_jax.evaluate import evaluate
+            from c2e_jax.train.checkpoint import CheckpointError
 
             g = os.path.join(rep, f"c2e_{task}.gif")
-            res = evaluate(c.dir, episodes=eval_episodes, seed=seed, gif=g)
+            try:
+                res = evaluate(c.dir, episodes=eval_episodes, seed=seed, gif=g)
+            except CheckpointError as e:  # e.g. a cell copied without its checkpoints/
+                skipped.append(f"{tl}: no GIF or offline evaluation of {c.key} "
+                               f"({_relative_to(out, str(e))})")
+                continue
             evals.append({"task": task, "cell": c.key, "episode": res["episode"],
                           "greedy": res["greedy_reward_per_step"],
                           "stochastic": res["stochastic_reward_per_step"],
@@ -767,6 +781,8 @@ def build(out: str, gif: bool = True, fig5: bool = True, reps: int = stats.REPS,
         md += ["", "## Offline evaluation of the C2E-MARL policies", "",
                f"Reward per step over {eval_episodes} episodes per mode (run 0 = seed 0).", "",
                *_md_plain(evals, ecols)]
+    if skipped:
+        md += ["", "## Skipped", "", *(f"- {x}" for x in skipped)]
     # ---- against the paper
     md += ["", "## Against the paper", ""]
     if shortfalls:

@@ -138,6 +138,27 @@ def test_smoke_campaign_tables_and_figures(baseline):
     assert final["reward_per_step"] == [pytest.approx(float(last["reward_per_step"]))]
 
 
+@pytest.mark.slow
+def test_report_of_cells_without_checkpoints_skips_gif_and_fig5(baseline, tmp_path):
+    """A campaign copied without checkpoints/ (as committed under docs/results) still gets
+    its report: the tables are the same, and the GIF and Fig. 5 are skipped with the reason."""
+    import shutil
+
+    out, _, _ = baseline
+    copy = str(tmp_path / "copy")
+    shutil.copytree(out, copy, ignore=shutil.ignore_patterns("checkpoints", "fig5.json",
+                                                             "report", "report.md"))
+    report.build(copy, reps=500, eval_episodes=2)
+    md = open(os.path.join(copy, "report.md")).read()
+    assert "## Skipped" in md
+    assert "no GIF or offline evaluation of co_comm/c2e" in md
+    assert "no Fig. 5 diagnostics of co_comm/c2e" in md and "no checkpoint" in md
+    assert not os.path.exists(os.path.join(copy, "report", "c2e_co_comm.gif"))
+    assert not os.path.exists(os.path.join(copy, "report", "evaluation.csv"))
+    assert read_rows(os.path.join(copy, "report", "table2.csv")) == read_rows(
+        os.path.join(out, "report", "table2.csv"))
+
+
 def test_rerun_skips_finished_cells(baseline, capsys):
     out = baseline[0]
     mtime = os.path.getmtime(os.path.join(out, "co_comm", "c2e", "metrics.csv"))
