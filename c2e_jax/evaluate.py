@@ -87,11 +87,6 @@ def rollout(env, learner, lstate, key, episodes: int, explore: bool) -> dict:
     return trace
 
 
-def play(env, learner, lstate, key, episodes: int, explore: bool, keep_states: bool = False):
-    """Play `episodes` episodes in parallel; returns (rewards [T, E, N], states or None)."""
-    trace = rollout(env, learner, lstate, key, episodes, explore)
-    return trace["rewards"], (trace["states"] if keep_states else None)
-
 
 def evaluate(run_dir: str, episodes: int = 12, index: int = 0, step: int = -1, seed: int = 0,
              gif: str = "") -> dict:
@@ -108,7 +103,8 @@ def evaluate(run_dir: str, episodes: int = 12, index: int = 0, step: int = -1, s
     res = {"run": run_dir, "checkpoint": step, "episode": int(step) * tr.cfg.n_envs,
            "index": index, "episodes": episodes}
     for name, explore in (("greedy", False), ("stochastic", True)):
-        fn = jax.jit(lambda ls, k, e=explore: play(tr.env, tr.learner, ls, k, episodes, e)[0])
+        fn = jax.jit(lambda ls, k, e=explore:
+                     rollout(tr.env, tr.learner, ls, k, episodes, e)["rewards"])
         rews = np.asarray(fn(lstate, key))                                   # [T, E, N]
         ep_means = rews.mean(axis=(0, 2))
         res[f"{name}_reward_per_step"] = float(ep_means.mean())
@@ -117,7 +113,7 @@ def evaluate(run_dir: str, episodes: int = 12, index: int = 0, step: int = -1, s
     if gif:
         import envs_jax
 
-        _, states = jax.jit(lambda ls, k: play(tr.env, tr.learner, ls, k, 1, False, True))(
+        states = jax.jit(lambda ls, k: rollout(tr.env, tr.learner, ls, k, 1, False)["states"])(
             lstate, key)
         states = jax.tree.map(lambda x: np.asarray(x[:, 0]), states)
         envs_jax.rollout_gif(tr.env, states, gif)
