@@ -61,7 +61,8 @@ BUDGETS: dict[str, dict] = {
     # a few hours per K = 5 cell on the 2-core CPU (docs/benchmarks.md: 5 seeds vmapped,
     # K5 = 1.53 / 7.74 / 30.8 s per episode on co_comm / rover_tower / co_tc; K1 about a
     # tenth): co_comm 3,000 ep ~ 1.3 h (the paper's C2E converges at ~3K), rover_tower
-    # 3,000 ep ~ 6.5 h, co_tc 500 ep ~ 4.3 h; K = 1 cells 5-30 min. Well short of the paper.
+    # 3,000 ep ~ 6.5 h, co_tc 500 ep ~ 4.3 h; K = 1 cells 5-10 min on co_comm, ~55 min
+    # measured on rover_tower (docs/experiments.md). Well short of the paper.
     "cpu": {
         "episodes": {"co_comm": 3_000, "rover_tower": 3_000, "co_tc": 500},
         "seeds": 5,
