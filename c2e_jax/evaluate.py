@@ -87,7 +87,6 @@ def rollout(env, learner, lstate, key, episodes: int, explore: bool) -> dict:
     return trace
 
 
-
 def evaluate(run_dir: str, episodes: int = 12, index: int = 0, step: int = -1, seed: int = 0,
              gif: str = "") -> dict:
     import jax
