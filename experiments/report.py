@@ -622,6 +622,20 @@ def _pick_c2e(cells: dict[str, CellData], task: str) -> CellData | None:
     return c if c is not None and c.status != "missing" else None
 
 
+DOCS_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "docs")
+
+
+def _doc_link(out: str, name: str) -> str:
+    """Markdown link from DIR/report.md to the repository's docs/NAME, relative to DIR, so
+    that it resolves wherever the report lives (runs/..., docs/results/..., /tmp/...); plain
+    text where the docs are not beside the package (an installed wheel)."""
+    target = os.path.join(DOCS_DIR, name)
+    if not os.path.isfile(target):
+        return f"`docs/{name}`"
+    rel = os.path.relpath(target, start=os.path.abspath(out)).replace(os.sep, "/")
+    return f"[docs/{name}]({rel})"
+
+
 def _figure_md(name: str, figures: dict) -> str:
     f = figures[name]
     return f"![{f['title']}](report/{name})  \n*{f['title']}* ({f['width']} x {f['height']} px)"
@@ -643,10 +657,10 @@ def build(out: str, gif: bool = True, fig5: bool = True, reps: int = stats.REPS,
           "final 10% of logged episodes, r_std = std over seeds of the per-seed r_avg, "
           "r_std within = mean over seeds of the std over those episodes, #Ep = median over "
           "seeds of the first episode reaching 90% of the run's improvement "
-          "([docs/metrics.md](../docs/metrics.md)). IQM = interquartile mean over seeds; CIs "
+          f"({_doc_link(out, 'metrics.md')}). IQM = interquartile mean over seeds; CIs "
           f"are stratified-bootstrap 95% percentile intervals ({reps} replicates, seed "
           f"{seed}). Rewards are **per step**, averaged over agents; episodes are counted as "
-          "MAAC does. How to read it: [docs/experiments.md](../docs/experiments.md).", ""]
+          f"MAAC does. How to read it: {_doc_link(out, 'experiments.md')}.", ""]
     for name, e in man["experiments"].items():
         if e.get("not_registered"):
             md.append(f"- `{name}`: not registered when it ran, so not trained: "

@@ -78,6 +78,16 @@ def png_size(path: str) -> tuple[int, int]:
     return struct.unpack(">II", head[16:24])
 
 
+def assert_links_resolve(out: str, md: str) -> None:
+    """Every relative markdown link of DIR/report.md names a file that exists, read from DIR
+    (the docs links included, wherever DIR lives)."""
+    links = [t for t in re.findall(r"\]\(([^)\s]+)\)", md) if "://" not in t]
+    assert any(t.endswith("docs/metrics.md") for t in links), links
+    assert any(t.endswith("docs/experiments.md") for t in links), links
+    missing = [t for t in links if not os.path.isfile(os.path.join(out, t))]
+    assert not missing, f"links of {out}/report.md that do not resolve: {missing}"
+
+
 @pytest.fixture(scope="module")
 def baseline(tmp_path_factory, env):
     out = str(tmp_path_factory.mktemp("campaign") / "a")
@@ -115,6 +125,7 @@ def test_smoke_campaign_tables_and_figures(baseline):
     assert {"fig3_co_comm.png", "fig4_co_comm.png", "profile.png", "fig5_co_comm.png"} <= set(
         figs)
     md = open(os.path.join(out, "report.md")).read()
+    assert_links_resolve(out, md)
     for name, f in figs.items():
         assert png_size(os.path.join(d, name)) == (f["width"], f["height"]), name
         assert f"report/{name}" in md and f"({f['width']} x {f['height']} px)" in md
@@ -151,6 +162,7 @@ def test_report_of_cells_without_checkpoints_skips_gif_and_fig5(baseline, tmp_pa
     report.build(copy, reps=500, eval_episodes=2)
     md = open(os.path.join(copy, "report.md")).read()
     assert "## Skipped" in md
+    assert_links_resolve(copy, md)
     assert "no GIF or offline evaluation of co_comm/c2e" in md
     assert "no Fig. 5 diagnostics of co_comm/c2e" in md and "no checkpoint" in md
     assert not os.path.exists(os.path.join(copy, "report", "c2e_co_comm.gif"))
