@@ -11,11 +11,13 @@ Unit level (one `update_step` on a tiny config, the same draws for both sides):
 * ``contrastive_key="momentum"``: the InfoNCE positives come from psi_bar, which follows the
   critic with keep factor key_tau.
 Trainer level: the presets ``c2e_paper_literal`` (one update per env step) and
-``c2e_paper_text`` run one chunk each.
+``c2e_paper_text`` run one chunk each; ``c2e_cw01`` differs from ``c2e`` in the InfoNCE
+weight only, down to the traced hyperparameter leaf.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 import jax
@@ -149,3 +151,17 @@ def test_reading_presets_run_one_chunk(algo):
     else:
         assert lc.target_policy == "online" and lc.bootstrap_mode == "resample"
         assert lc.dropout == 0.1
+
+
+def test_cw01_preset_changes_the_contrastive_weight_only():
+    from c2e_jax.algos.c2e.learner import default_hparams
+
+    base, cw = (parse_args([*TINY, f"algo={a}"]) for a in ("c2e", "c2e_cw01"))
+    lb, lc = base.learner_config(), cw.learner_config()
+    diff = {f.name for f in dataclasses.fields(lb)
+            if getattr(lb, f.name) != getattr(lc, f.name)}
+    assert diff == {"contrastive_weight"}
+    assert (lb.contrastive_weight, lc.contrastive_weight) == (1.0, 0.1)
+    assert lc.use_contrastive                       # InfoNCE still compiled in
+    assert float(default_hparams(lc).contrastive_weight) == pytest.approx(0.1)
+    assert dataclasses.replace(cw, algo="c2e") == base  # same trainer settings

@@ -38,6 +38,10 @@ def _algos() -> dict:
         "c2e_paper_text", LEARNER, VARIANTS["paper_text"],
         "C2E-MARL as the text reads: a' ~ pi in y (Eq. 8), each member's batch resampled "
         "with replacement (Section 4.2), dropout 0.1 (Section 5.6); MAAC's schedule")
+    algos["c2e_cw01"] = Algo(
+        "c2e_cw01", LEARNER, VARIANTS["cw01"],
+        "C2E-MARL with the InfoNCE loss at weight 0.1 (the paper gives no weight; on Co-Comm "
+        "level with w/o CL and ahead of weight 1, docs/results/reproduction.md 1d)")
     return algos
 
 

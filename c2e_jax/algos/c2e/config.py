@@ -48,6 +48,8 @@ VARIANTS: dict[str, dict] = {
     "paper_literal": {"nested_updates": True, "target_policy": "target",
                       "contrastive_key": "momentum", "bootstrap_mode": "mask"},
     "paper_text": {"target_policy": "online", "bootstrap_mode": "resample", "dropout": 0.1},
+    # the InfoNCE loss at a tenth of the weight (Eq. 9 gives none; reproduction.md section 1d)
+    "cw01": {"contrastive_weight": 0.1},
 }
 
 
