@@ -27,7 +27,7 @@ import pytest
 
 from c2e_jax.algos.c2e import losses
 from c2e_jax.algos.c2e.config import C2EConfig
-from c2e_jax.algos.c2e.learner import init, sample_draws, update_with_draws
+from c2e_jax.algos.c2e.learner import default_hparams, init, sample_draws, update_with_draws
 from c2e_jax.train.cli import parse_args
 from c2e_jax.train.trainer import make_train
 from c2e_jax.types import Batch, EnvSpec
@@ -154,8 +154,6 @@ def test_reading_presets_run_one_chunk(algo):
 
 
 def test_cw01_preset_changes_the_contrastive_weight_only():
-    from c2e_jax.algos.c2e.learner import default_hparams
-
     base, cw = (parse_args([*TINY, f"algo={a}"]) for a in ("c2e", "c2e_cw01"))
     lb, lc = base.learner_config(), cw.learner_config()
     diff = {f.name for f in dataclasses.fields(lb)
