@@ -10,8 +10,11 @@ directory already finished is reused; an interrupted one is resumed. Writes
 wall time; the reward at given episodes, the area under the curve, episodes and wall seconds
 to reward thresholds: `curve_stats`) and ``OUT/curves.png`` (all variants, mean +- std over
 seeds). ``python -m experiments.sweep report=DIR [algos=[...]] [at=[1000,2000,3000]]
-[thresholds=[-0.45,-0.35,-0.3]] [window=300]`` only (re)writes the report of finished run
-directories ``DIR/<algo>/`` (also a campaign's ``CAMPAIGN/<task>/``).
+[thresholds=[-0.45,-0.35,-0.3]] [window=300] [ref=[RUN_DIR,...]] [seeds=[0,1,2]]`` only
+(re)writes the report of finished run directories ``DIR/<algo>/`` (also a campaign's
+``CAMPAIGN/<task>/``); ``ref=`` adds finished runs from elsewhere as rows labelled
+``<parent>/<name>``, and ``seeds=`` restricts every run to the same seeds (all statistics
+recomputed over them), for a comparison at matched seeds.
 """
 
 from __future__ import annotations
@@ -131,20 +134,41 @@ def run(argv: list[str]) -> dict:
     return report(out, algos, env)
 
 
+def _entries(out: str, algos: list[str], refs=()) -> list[tuple[str, str]]:
+    """(label, run dir) of every row of the table: ``OUT/<algo>`` labelled ``algo``, then
+    each reference run directory labelled ``<parent>/<name>`` (e.g. ``sweep_co_comm/c2e``)."""
+    ents = [(a, os.path.join(out, a)) for a in algos]
+    for r in refs:
+        r = os.path.normpath(r)
+        ents.append(("/".join(r.split(os.sep)[-2:]), r))
+    return ents
+
+
 def report(out: str, algos: list[str], env: str, at=DEFAULT_AT,
-           thresholds=DEFAULT_THRESHOLDS, window: int = DEFAULT_WINDOW) -> dict:
+           thresholds=DEFAULT_THRESHOLDS, window: int = DEFAULT_WINDOW, refs=(),
+           seeds=None) -> dict:
+    """Write OUT/table.md, table.csv and curves.png for the finished runs OUT/<algo>/ and
+    the reference runs ``refs`` (other finished run directories, for a side-by-side table).
+    ``seeds``: only these seeds of every run (all the statistics, r_avg included, are then
+    recomputed from metrics.csv over them, with `outputs.summarize`); None: each run's own
+    seeds. Point 0 of each run (a sweep's first point)."""
     table, groups = [], {}
-    for algo in algos:
-        d = os.path.join(out, algo)
+    for algo, d in _entries(out, algos, refs):
         s = json.load(open(os.path.join(d, "summary.json")))
-        a = s["points"][0]["across_seeds"]
-        rows = outputs.read_csv(os.path.join(d, "metrics.csv"))
-        seeds = sorted({r["seed"] for r in rows})
-        groups[algo] = [outputs.curve(rows, sd, 0) for sd in seeds]
+        rows = [r for r in outputs.read_csv(os.path.join(d, "metrics.csv")) if r["point"] == 0]
+        have = sorted({r["seed"] for r in rows})
+        if seeds is not None:
+            lack = [sd for sd in seeds if sd not in have]
+            if lack:
+                raise ConfigError(f"seeds: {d} has no seed {lack[0]} (accepted: seeds every "
+                                  f"run has; this one has {have})")
+            rows = [r for r in rows if r["seed"] in seeds]
+        run_seeds = have if seeds is None else sorted(seeds)
+        a = outputs.summarize(rows, run_seeds, [{}])["points"][0]["across_seeds"]
+        groups[algo] = [outputs.curve(rows, sd, 0) for sd in run_seeds]
         walls = []
-        for sd in seeds:
-            sel = sorted((r for r in rows if r["seed"] == sd and r["point"] == 0),
-                         key=lambda r: r["episode"])
+        for sd in run_seeds:
+            sel = sorted((r for r in rows if r["seed"] == sd), key=lambda r: r["episode"])
             walls.append(np.array([r.get("wall_s", math.nan) for r in sel], np.float64))
         seed_curves = [(ep, rw, wl) for (ep, rw), wl in zip(groups[algo], walls, strict=True)]
         cs = curve_stats(seed_curves, at, thresholds, window)
@@ -174,7 +198,12 @@ def report(out: str, algos: list[str], env: str, at=DEFAULT_AT,
              f"(e - {window}, e]; AUC: mean ± std over seeds of the mean over all episodes; "
              f"ep (s) to thr: first episode at which the mean-over-seeds curve, averaged over "
              f"the trailing {window} episodes, reaches thr, with the wall seconds of the run "
-             "at that point (`experiments.sweep.curve_stats`).", "",
+             "at that point (`experiments.sweep.curve_stats`); wall s: the whole run's, all "
+             "its seeds vmapped in one program."
+             + ("" if seeds is None else
+                f" Seeds {', '.join(map(str, sorted(seeds)))} of every run only.")
+             + ("" if not refs else " Rows with a `/` are reference runs (their directory)."),
+             "",
              f"| algo | r_avg | r_std | r_std_within | #Ep | seeds | episodes | wall s | {at_h} "
              f"| AUC | {thr_h} |",
              "|---|---|---|---|---|---|---|---|" + "---|" * (len(at) + 1 + len(thresholds))]
@@ -206,15 +235,30 @@ def _floats(a: str) -> tuple[float, ...]:
             f"{key}: expected a list of numbers like [1000,2000], got {val!r}") from None
 
 
+def _paths(a: str) -> list[str]:
+    return [x.strip() for x in a.split("=", 1)[1].strip("[]").split(",") if x.strip()]
+
+
 def report_only(argv: list[str]) -> dict:
-    """``report=DIR [algos=[...]] [at=[...]] [thresholds=[...]] [window=N]``: the report of
-    the finished run directories DIR/<algo>/ (default: every such directory)."""
+    """``report=DIR [algos=[...]] [ref=[RUN_DIR,...]] [seeds=[0,1,2]] [at=[...]]
+    [thresholds=[...]] [window=N]``: the report of the finished run directories DIR/<algo>/
+    (default: every such directory), with reference runs from elsewhere as extra rows and,
+    with ``seeds=``, the same seeds of every run."""
     out, chosen, at, thr, window = "", None, DEFAULT_AT, DEFAULT_THRESHOLDS, DEFAULT_WINDOW
+    refs, seeds = [], None
     for a in argv:
         if a.startswith("report="):
             out = a.split("=", 1)[1]
         elif a.startswith("algos="):
-            chosen = [x.strip() for x in a.split("=", 1)[1].strip("[]").split(",") if x.strip()]
+            chosen = _paths(a)
+        elif a.startswith("ref="):
+            refs = _paths(a)
+        elif a.startswith("seeds="):
+            vals = _floats(a)
+            if not vals or any(v != int(v) or v < 0 for v in vals):
+                raise ConfigError(f"seeds: expected a list of seed indices >= 0 like "
+                                  f"[0,1,2], got {a.split('=', 1)[1]!r}")
+            seeds = sorted({int(v) for v in vals})
         elif a.startswith("at="):
             at = tuple(int(x) for x in _floats(a))
         elif a.startswith("thresholds="):
@@ -226,7 +270,7 @@ def report_only(argv: list[str]) -> dict:
                 raise ConfigError(f"window: must be an int >= 1 episodes, got {w}")
         else:
             raise ConfigError(f"{a.split('=')[0]}: not accepted with report= (accepted: "
-                              "report=, algos=, at=, thresholds=, window=)")
+                              "report=, algos=, ref=, seeds=, at=, thresholds=, window=)")
     if not os.path.isdir(out):
         raise ConfigError(f"report: {out!r} is not a directory")
     found = sorted(x for x in os.listdir(out)
@@ -236,9 +280,13 @@ def report_only(argv: list[str]) -> dict:
     if missing or not chosen:
         raise ConfigError(f"report: no finished run (summary.json) for {missing or 'any algo'} "
                           f"in {out}; found: {', '.join(found) or 'none'}")
+    for r in refs:
+        if not os.path.exists(os.path.join(r, "summary.json")):
+            raise ConfigError(f"ref: {r!r} is not a finished run directory (no summary.json; "
+                              "accepted: directories written by c2e_jax.train)")
     conf = json.load(open(os.path.join(out, chosen[0], "config.json")))
     env = conf.get("train", conf).get("env", "?")
-    return report(out, chosen, env, at, thr, window)
+    return report(out, chosen, env, at, thr, window, refs, seeds)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 import os
 
 import numpy as np
@@ -25,6 +26,7 @@ def fake_run(d, offset: float, seeds=(0, 1, 2)):
     summ = outputs.summarize(rows, list(seeds), [{}])
     summ.update({"episodes_done": 240, "wall_s": 1.0, "interrupted": False})
     outputs.write_json(os.path.join(d, "summary.json"), summ)
+    outputs.write_json(os.path.join(d, "config.json"), {"train": {"env": "co_comm"}})
     return summ
 
 
@@ -53,3 +55,50 @@ def test_sweep_argument_errors():
     algos, out, rest = sweep.parse(["env=co_tc", "seeds=2", "out=x"])
     assert algos == list(sweep.DEFAULT_ALGOS) and out == "x"
     assert rest == ["env=co_tc", "seeds=2"]
+
+
+def test_report_with_reference_runs_at_matched_seeds(tmp_path):
+    """`ref=` adds runs from another directory as rows labelled `<parent>/<name>`, and
+    `seeds=` recomputes every statistic over the same seeds of every run: here seed 4 of
+    the reference run is far off, so its r_avg over seeds 0-2 differs from its summary's."""
+    fake_run(tmp_path / "new" / "c2e_cw01", 0.5)
+    ref = tmp_path / "old" / "c2e"
+    summ_all = fake_run(ref, 0.0, seeds=(0, 1, 2, 3, 4))
+    rows = outputs.read_csv(ref / "metrics.csv")
+    for r in rows:
+        if r["seed"] == 4:
+            r["reward_per_step"] += 1.0
+    outputs.write_csv(str(ref / "metrics.csv"), rows, ["seed", "point", "episode", "reward_per_step"])
+    outputs.write_json(str(ref / "summary.json"), {**summ_all, **outputs.summarize(
+        rows, [0, 1, 2, 3, 4], [{}])})
+    argv = [f"report={tmp_path / 'new'}", f"ref=[{ref}]", "seeds=[0,1,2]", "at=[120,240]",
+            "thresholds=[-1.5]", "window=24"]
+    res = sweep.report_only(argv)
+    labels = [r["algo"] for r in res["table"]]
+    assert labels == ["c2e_cw01", "old/c2e"]
+    old = res["table"][1]
+    # final 10% of 20 rows = rows 18, 19: -2 + 0.05 * 18.5 + 0.01 * s, mean over s = 0, 1, 2
+    np.testing.assert_allclose(old["r_avg"], -2.0 + 0.05 * 18.5 + 0.01, rtol=1e-6)
+    np.testing.assert_allclose(old["r_std"], np.std([0.0, 0.01, 0.02]), atol=1e-9)
+    assert old["seeds"] == 3
+    # r @ 240 over episodes (216, 240] = rows 17, 18, 19 (episodes 216 excluded: rows 18, 19)
+    np.testing.assert_allclose(old["r_at_240"], -2.0 + 0.05 * 18.5 + 0.01, rtol=1e-6)
+    # the full-run figure (with the shifted seed 4) is not what the matched row reports
+    assert json.load(open(ref / "summary.json"))["r_avg"] > old["r_avg"] + 0.1
+    md = (tmp_path / "new" / "table.md").read_text()
+    assert "| old/c2e |" in md and "Seeds 0, 1, 2 of every run only." in md
+    # without seeds=, the reference row is the run's own five seeds
+    res5 = sweep.report_only(argv[:2])
+    np.testing.assert_allclose(res5["table"][1]["r_avg"],
+                               json.load(open(ref / "summary.json"))["r_avg"], rtol=1e-9)
+    assert res5["table"][1]["seeds"] == 5
+
+
+def test_report_reference_and_seed_errors(tmp_path):
+    fake_run(tmp_path / "new" / "c2e", 0.0, seeds=(0, 1))
+    with pytest.raises(ConfigError, match="seeds: .* has no seed 2"):
+        sweep.report_only([f"report={tmp_path / 'new'}", "seeds=[0,2]"])
+    with pytest.raises(ConfigError, match="ref: .* is not a finished run directory"):
+        sweep.report_only([f"report={tmp_path / 'new'}", f"ref=[{tmp_path / 'nope'}]"])
+    with pytest.raises(ConfigError, match="seeds: expected a list of seed indices"):
+        sweep.report_only([f"report={tmp_path / 'new'}", "seeds=[0.5]"])
