@@ -68,7 +68,8 @@ def test_report_with_reference_runs_at_matched_seeds(tmp_path):
     for r in rows:
         if r["seed"] == 4:
             r["reward_per_step"] += 1.0
-    outputs.write_csv(str(ref / "metrics.csv"), rows, ["seed", "point", "episode", "reward_per_step"])
+    cols = ["seed", "point", "episode", "reward_per_step"]
+    outputs.write_csv(str(ref / "metrics.csv"), rows, cols)
     outputs.write_json(str(ref / "summary.json"), {**summ_all, **outputs.summarize(
         rows, [0, 1, 2, 3, 4], [{}])})
     argv = [f"report={tmp_path / 'new'}", f"ref=[{ref}]", "seeds=[0,1,2]", "at=[120,240]",
