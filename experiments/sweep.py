@@ -10,11 +10,13 @@ directory already finished is reused; an interrupted one is resumed. Writes
 wall time; the reward at given episodes, the area under the curve, episodes and wall seconds
 to reward thresholds: `curve_stats`) and ``OUT/curves.png`` (all variants, mean +- std over
 seeds). ``python -m experiments.sweep report=DIR [algos=[...]] [at=[1000,2000,3000]]
-[thresholds=[-0.45,-0.35,-0.3]] [window=300] [ref=[RUN_DIR,...]] [seeds=[0,1,2]]`` only
+[thresholds=[-0.45,-0.35,-0.3]] [window=300] [ref=[RUN_DIR,...]] [seeds=[0,1,2]]
+[metrics=[critic_loss,...]]`` only
 (re)writes the report of finished run directories ``DIR/<algo>/`` (also a campaign's
 ``CAMPAIGN/<task>/``); ``ref=`` adds finished runs from elsewhere as rows labelled
 ``<parent>/<name>``, and ``seeds=`` restricts every run to the same seeds (all statistics
-recomputed over them), for a comparison at matched seeds.
+recomputed over them), for a comparison at matched seeds; ``metrics=[critic_loss,...]`` adds
+the mean of those metrics.csv columns over the final 10% of episodes (r_avg's rows).
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ DEFAULT_ALGOS = ("c2e", "c2e_no_en", "c2e_no_cl", "c2e_no_en_cl")
 DEFAULT_AT = (1000, 2000, 3000)
 DEFAULT_THRESHOLDS = (-0.45, -0.35, -0.30)
 DEFAULT_WINDOW = 300
+_ID_COLS = ("seed", "point", "episode")
 
 
 def curve_stats(curves: list[tuple[np.ndarray, np.ndarray, np.ndarray]], at=DEFAULT_AT,
@@ -134,6 +137,24 @@ def run(argv: list[str]) -> dict:
     return report(out, algos, env)
 
 
+def final_means(rows: list[dict], seeds: list[int], names) -> dict:
+    """{name: mean over seeds of each seed's mean of metrics.csv column ``name`` over its
+    final 10% of rows} (the rows of r_avg, `outputs.seed_stats`); NaN or absent values are
+    skipped, and a column no seed has gives NaN. rows: point 0 only."""
+    out = {}
+    for name in names:
+        per_seed = []
+        for sd in seeds:
+            sel = sorted((r for r in rows if r["seed"] == sd), key=lambda r: r["episode"])
+            k = max(1, int(math.ceil(0.1 * len(sel))))
+            vals = [r.get(name) for r in sel[-k:]]
+            vals = [float(v) for v in vals if isinstance(v, (int, float)) and not math.isnan(v)]
+            if vals:
+                per_seed.append(float(np.mean(vals)))
+        out[name] = float(np.mean(per_seed)) if per_seed else math.nan
+    return out
+
+
 def _entries(out: str, algos: list[str], refs=()) -> list[tuple[str, str]]:
     """(label, run dir) of every row of the table: ``OUT/<algo>`` labelled ``algo``, then
     each reference run directory labelled ``<parent>/<name>`` (e.g. ``sweep_co_comm/c2e``)."""
@@ -146,12 +167,14 @@ def _entries(out: str, algos: list[str], refs=()) -> list[tuple[str, str]]:
 
 def report(out: str, algos: list[str], env: str, at=DEFAULT_AT,
            thresholds=DEFAULT_THRESHOLDS, window: int = DEFAULT_WINDOW, refs=(),
-           seeds=None) -> dict:
+           seeds=None, metrics=()) -> dict:
     """Write OUT/table.md, table.csv and curves.png for the finished runs OUT/<algo>/ and
     the reference runs ``refs`` (other finished run directories, for a side-by-side table).
     ``seeds``: only these seeds of every run (all the statistics, r_avg included, are then
     recomputed from metrics.csv over them, with `outputs.summarize`); None: each run's own
-    seeds. Point 0 of each run (a sweep's first point)."""
+    seeds. ``metrics``: learner columns of metrics.csv (e.g. ``critic_loss``) to add, each
+    as `final_means` over the rows of r_avg (column ``final.<name>``). Point 0 of each run
+    (a sweep's first point)."""
     table, groups = [], {}
     for algo, d in _entries(out, algos, refs):
         s = json.load(open(os.path.join(d, "summary.json")))
@@ -182,6 +205,8 @@ def report(out: str, algos: list[str], env: str, at=DEFAULT_AT,
         for thr in thresholds:
             row[f"ep_to_{thr:g}"] = cs["ep_to"][thr]
             row[f"wall_s_to_{thr:g}"] = cs["wall_to"][thr]
+        for name, v in final_means(rows, run_seeds, metrics).items():
+            row[f"final.{name}"] = v
         table.append(row)
     cols = list(table[0])
     with open(os.path.join(out, "table.csv"), "w", newline="") as f:
@@ -205,8 +230,9 @@ def report(out: str, algos: list[str], env: str, at=DEFAULT_AT,
              + ("" if not refs else " Rows with a `/` are reference runs (their directory)."),
              "",
              f"| algo | r_avg | r_std | r_std_within | #Ep | seeds | episodes | wall s | {at_h} "
-             f"| AUC | {thr_h} |",
-             "|---|---|---|---|---|---|---|---|" + "---|" * (len(at) + 1 + len(thresholds))]
+             f"| AUC | {thr_h} |" + "".join(f" {m} (final 10%) |" for m in metrics),
+             "|---|---|---|---|---|---|---|---|"
+             + "---|" * (len(at) + 1 + len(thresholds) + len(metrics))]
     for r in table:
         ep = "-" if r["ep_converged"] is None else f"{r['ep_converged']:.0f}"
         ats = " | ".join(f"{_fmt(r[f'r_at_{e}'])} ± {_fmt(r[f'r_at_{e}_std'])}"
@@ -217,7 +243,8 @@ def report(out: str, algos: list[str], env: str, at=DEFAULT_AT,
             for t in thresholds)
         lines.append(f"| {r['algo']} | {r['r_avg']:.4f} | {r['r_std']:.4f} | "
                      f"{r['r_std_within']:.4f} | {ep} | {r['seeds']} | {r['episodes']} | "
-                     f"{r['wall_s']} | {ats} | {r['auc']:.3f} ± {r['auc_std']:.3f} | {thrs} |")
+                     f"{r['wall_s']} | {ats} | {r['auc']:.3f} ± {r['auc_std']:.3f} | {thrs} |"
+                     + "".join(f" {_fmt(r[f'final.{m}'])} |" for m in metrics))
     with open(os.path.join(out, "table.md"), "w") as f:
         f.write("\n".join(lines) + "\n")
     outputs.plot_curves(os.path.join(out, "curves.png"), groups,
@@ -240,12 +267,12 @@ def _paths(a: str) -> list[str]:
 
 
 def report_only(argv: list[str]) -> dict:
-    """``report=DIR [algos=[...]] [ref=[RUN_DIR,...]] [seeds=[0,1,2]] [at=[...]]
-    [thresholds=[...]] [window=N]``: the report of the finished run directories DIR/<algo>/
-    (default: every such directory), with reference runs from elsewhere as extra rows and,
-    with ``seeds=``, the same seeds of every run."""
+    """``report=DIR [algos=[...]] [ref=[RUN_DIR,...]] [seeds=[0,1,2]] [metrics=[...]]
+    [at=[...]] [thresholds=[...]] [window=N]``: the report of the finished run directories
+    DIR/<algo>/ (default: every such directory), with reference runs from elsewhere as extra
+    rows, with ``seeds=`` the same seeds of every run, with ``metrics=`` learner columns."""
     out, chosen, at, thr, window = "", None, DEFAULT_AT, DEFAULT_THRESHOLDS, DEFAULT_WINDOW
-    refs, seeds = [], None
+    refs, seeds, metrics = [], None, []
     for a in argv:
         if a.startswith("report="):
             out = a.split("=", 1)[1]
@@ -253,6 +280,8 @@ def report_only(argv: list[str]) -> dict:
             chosen = _paths(a)
         elif a.startswith("ref="):
             refs = _paths(a)
+        elif a.startswith("metrics="):
+            metrics = _paths(a)
         elif a.startswith("seeds="):
             vals = _floats(a)
             if not vals or any(v != int(v) or v < 0 for v in vals):
@@ -270,7 +299,8 @@ def report_only(argv: list[str]) -> dict:
                 raise ConfigError(f"window: must be an int >= 1 episodes, got {w}")
         else:
             raise ConfigError(f"{a.split('=')[0]}: not accepted with report= (accepted: "
-                              "report=, algos=, ref=, seeds=, at=, thresholds=, window=)")
+                              "report=, algos=, ref=, seeds=, metrics=, at=, thresholds=, "
+                              "window=)")
     if not os.path.isdir(out):
         raise ConfigError(f"report: {out!r} is not a directory")
     found = sorted(x for x in os.listdir(out)
@@ -286,7 +316,14 @@ def report_only(argv: list[str]) -> dict:
                               "accepted: directories written by c2e_jax.train)")
     conf = json.load(open(os.path.join(out, chosen[0], "config.json")))
     env = conf.get("train", conf).get("env", "?")
-    return report(out, chosen, env, at, thr, window, refs, seeds)
+    for d in [os.path.join(out, chosen[0]), *refs]:
+        with open(os.path.join(d, "metrics.csv"), newline="") as f:
+            cols = next(csv.reader(f), [])
+        unknown = [m for m in metrics if m not in cols]
+        if unknown:
+            raise ConfigError(f"metrics: {unknown[0]!r} is not a column of {d}/metrics.csv "
+                              f"(accepted: {', '.join(c for c in cols if c not in _ID_COLS)})")
+    return report(out, chosen, env, at, thr, window, refs, seeds, metrics)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -103,3 +103,21 @@ def test_report_reference_and_seed_errors(tmp_path):
         sweep.report_only([f"report={tmp_path / 'new'}", f"ref=[{tmp_path / 'nope'}]"])
     with pytest.raises(ConfigError, match="seeds: expected a list of seed indices"):
         sweep.report_only([f"report={tmp_path / 'new'}", "seeds=[0.5]"])
+
+
+def test_report_metrics_columns_over_the_final_tenth(tmp_path):
+    """`metrics=` adds the mean of a learner column over r_avg's rows (the final 10%: rows
+    19 and 20 of 20); a seed whose values are all NaN is skipped; an unknown column is a
+    one-line error naming the accepted ones."""
+    d = tmp_path / "new" / "c2e"
+    fake_run(d, 0.0, seeds=(0, 1))
+    rows = outputs.read_csv(d / "metrics.csv")
+    for r in rows:
+        r["critic_loss"] = float(r["episode"] // 12) if r["seed"] == 0 else float("nan")
+    outputs.write_csv(str(d / "metrics.csv"), rows,
+                      ["seed", "point", "episode", "reward_per_step", "critic_loss"])
+    res = sweep.report_only([f"report={tmp_path / 'new'}", "metrics=[critic_loss]"])
+    np.testing.assert_allclose(res["table"][0]["final.critic_loss"], 19.5)
+    assert "critic_loss (final 10%)" in (tmp_path / "new" / "table.md").read_text()
+    with pytest.raises(ConfigError, match="metrics: 'td_loss' is not a column .*critic_loss"):
+        sweep.report_only([f"report={tmp_path / 'new'}", "metrics=[td_loss]"])
