@@ -11,8 +11,9 @@ Unit level (one `update_step` on a tiny config, the same draws for both sides):
 * ``contrastive_key="momentum"``: the InfoNCE positives come from psi_bar, which follows the
   critic with keep factor key_tau.
 Trainer level: the presets ``c2e_paper_literal`` (one update per env step) and
-``c2e_paper_text`` run one chunk each; ``c2e_cw01`` differs from ``c2e`` in the InfoNCE
-weight only, down to the traced hyperparameter leaf.
+``c2e_paper_text`` run one chunk each; the single-knob presets ``c2e_cw01`` (InfoNCE
+weight), ``c2e_do01`` (dropout) and ``c2e_momentum_key`` differ from ``c2e`` in their one
+field only, down to the traced hyperparameter leaf where the field is one.
 """
 
 from __future__ import annotations
@@ -153,13 +154,19 @@ def test_reading_presets_run_one_chunk(algo):
         assert lc.dropout == 0.1
 
 
-def test_cw01_preset_changes_the_contrastive_weight_only():
-    base, cw = (parse_args([*TINY, f"algo={a}"]) for a in ("c2e", "c2e_cw01"))
+@pytest.mark.parametrize("algo, field, old, new", [
+    ("c2e_cw01", "contrastive_weight", 1.0, 0.1),
+    ("c2e_do01", "dropout", 0.01, 0.1),
+    ("c2e_momentum_key", "contrastive_key", "online", "momentum"),
+])
+def test_single_knob_presets_change_their_field_only(algo, field, old, new):
+    base, cw = (parse_args([*TINY, f"algo={a}"]) for a in ("c2e", algo))
     lb, lc = base.learner_config(), cw.learner_config()
     diff = {f.name for f in dataclasses.fields(lb)
             if getattr(lb, f.name) != getattr(lc, f.name)}
-    assert diff == {"contrastive_weight"}
-    assert (lb.contrastive_weight, lc.contrastive_weight) == (1.0, 0.1)
+    assert diff == {field}
+    assert (getattr(lb, field), getattr(lc, field)) == (old, new)
     assert lc.use_contrastive                       # InfoNCE still compiled in
-    assert float(default_hparams(lc).contrastive_weight) == pytest.approx(0.1)
+    if isinstance(new, float):                      # a traced (sweepable) leaf
+        assert float(getattr(default_hparams(lc), field)) == pytest.approx(new)
     assert dataclasses.replace(cw, algo="c2e") == base  # same trainer settings

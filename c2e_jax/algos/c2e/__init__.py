@@ -42,6 +42,14 @@ def _algos() -> dict:
         "c2e_cw01", LEARNER, VARIANTS["cw01"],
         "C2E-MARL with the InfoNCE loss at weight 0.1 (the paper gives no weight; on Co-Comm "
         "level with w/o CL and ahead of weight 1, docs/results/reproduction.md 1d)")
+    algos["c2e_do01"] = Algo(
+        "c2e_do01", LEARNER, VARIANTS["do01"],
+        "C2E-MARL with dropout 0.1 (Section 5.6) instead of Table 1's 0.01, nothing else "
+        "changed (docs/results/reproduction.md)")
+    algos["c2e_momentum_key"] = Algo(
+        "c2e_momentum_key", LEARNER, VARIANTS["momentum_key"],
+        "C2E-MARL with the InfoNCE positives from a momentum key encoder psi_bar "
+        "(Algorithm 1 line 1, keep factor algo.key_tau), nothing else changed")
     return algos
 
 

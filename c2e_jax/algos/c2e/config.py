@@ -50,6 +50,9 @@ VARIANTS: dict[str, dict] = {
     "paper_text": {"target_policy": "online", "bootstrap_mode": "resample", "dropout": 0.1},
     # the InfoNCE loss at a tenth of the weight (Eq. 9 gives none; reproduction.md section 1d)
     "cw01": {"contrastive_weight": 0.1},
+    # single knobs of the "InfoNCE task too easy" question (reproduction.md sections 1d-1f)
+    "do01": {"dropout": 0.1},
+    "momentum_key": {"contrastive_key": "momentum"},
 }
 
 
