@@ -331,18 +331,22 @@ def _seed_curves(c: CellData, point: int = 0, column: str = "reward_per_step"):
 
 
 def plot_curves(path: str, groups: dict[str, CellData], title: str, figures: dict,
-                reps: int, seed: int) -> None:
-    """Learning curves of several cells, mean ± 95% bootstrap CI over seeds."""
+                reps: int, seed: int) -> list[tuple[str, str, str]]:
+    """Learning curves of several cells, mean ± 95% bootstrap CI over seeds. Each method
+    keeps its colour and dash (`outputs.line_style` of its position in ``groups``); returns
+    (label, colour, dash) of every curve drawn."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=SIZES["curves"])
-    for label, c in groups.items():
+    drawn = []
+    for i, (label, c) in enumerate(groups.items()):
         if not c.rows:
             continue
         ep, ys = _seed_curves(c)
         m, lo, hi = stats.curve_band(ys, reps=min(reps, 1000), seed=seed)
         line, = ax.plot(ep, m, lw=1.5, label=f"{label} (n={ys.shape[0]})",
-                        marker="o" if len(ep) < 10 else None, ms=3)
+                        marker="o" if len(ep) < 10 else None, ms=3, **outputs.line_style(i))
         ax.fill_between(ep, lo, hi, color=line.get_color(), alpha=0.2, lw=0)
+        drawn.append((label, line.get_color(), line.get_linestyle()))
     ax.set_xlabel(f"{X_EPISODES} (count)")
     ax.set_ylabel(Y_REWARD)
     ax.set_title(title, fontsize=10)
@@ -350,6 +354,7 @@ def plot_curves(path: str, groups: dict[str, CellData], title: str, figures: dic
     ax.legend(fontsize=7)
     fig.tight_layout()
     _save(fig, path, figures, title)
+    return drawn
 
 
 def plot_panels(path: str, groups: dict[str, CellData], title: str, figures: dict) -> None:

@@ -188,16 +188,28 @@ def smooth(y: np.ndarray, w: int) -> np.ndarray:
     return np.concatenate([head, (c[w:] - c[:-w]) / w])
 
 
+LINE_STYLES = ("-", "--", ":", "-.")
+
+
+def line_style(i: int) -> dict:
+    """Colour and dash of the i-th curve of a plot: matplotlib's 10-colour cycle, then the
+    same colours dashed, dotted and dash-dotted, so up to 40 curves stay distinguishable
+    (a Table 2 plot has 11)."""
+    return {"color": f"C{i % 10}", "ls": LINE_STYLES[(i // 10) % len(LINE_STYLES)]}
+
+
 def plot_curves(path: str, groups: dict[str, list[tuple[np.ndarray, np.ndarray]]],
-                title: str = "", smooth_window: int | None = None) -> None:
-    """Learning curves: for each label, mean +- std over its seeds' (episode, reward) curves."""
+                title: str = "", smooth_window: int | None = None) -> list[tuple[str, str, str]]:
+    """Learning curves: for each label, mean +- std over its seeds' (episode, reward) curves.
+    Returns (label, colour, dash) of every curve drawn (`line_style`)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7, 4.2), dpi=110)
-    for label, curves in groups.items():
+    drawn = []
+    for i, (label, curves) in enumerate(groups.items()):
         if not curves:
             continue
         n = min(len(c[1]) for c in curves)
@@ -207,8 +219,10 @@ def plot_curves(path: str, groups: dict[str, list[tuple[np.ndarray, np.ndarray]]
         w = smooth_window or max(1, n // 50)
         ys = np.stack([smooth(c[1][:n], w) for c in curves])
         m, s = ys.mean(0), ys.std(0)
-        line, = ax.plot(ep, m, label=f"{label} (n={len(curves)})", lw=1.5)
+        st = line_style(i)
+        line, = ax.plot(ep, m, label=f"{label} (n={len(curves)})", lw=1.5, **st)
         ax.fill_between(ep, m - s, m + s, color=line.get_color(), alpha=0.2, lw=0)
+        drawn.append((label, line.get_color(), line.get_linestyle()))
     ax.set_xlabel("episode")
     ax.set_ylabel("per-step reward (online, mean over agents)")
     ax.set_title(title)
@@ -219,3 +233,4 @@ def plot_curves(path: str, groups: dict[str, list[tuple[np.ndarray, np.ndarray]]
     fig.savefig(tmp)
     plt.close(fig)
     os.replace(tmp, path)
+    return drawn
