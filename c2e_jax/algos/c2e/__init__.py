@@ -38,18 +38,18 @@ def _algos() -> dict:
         "c2e_paper_text", LEARNER, VARIANTS["paper_text"],
         "C2E-MARL as the text reads: a' ~ pi in y (Eq. 8), each member's batch resampled "
         "with replacement (Section 4.2), dropout 0.1 (Section 5.6); MAAC's schedule")
-    algos["c2e_cw01"] = Algo(
-        "c2e_cw01", LEARNER, VARIANTS["cw01"],
-        "C2E-MARL with the InfoNCE loss at weight 0.1 (the paper gives no weight; on Co-Comm "
-        "level with w/o CL and ahead of weight 1, docs/results/reproduction.md 1d)")
-    algos["c2e_do01"] = Algo(
-        "c2e_do01", LEARNER, VARIANTS["do01"],
-        "C2E-MARL with dropout 0.1 (Section 5.6) instead of Table 1's 0.01, nothing else "
-        "changed (docs/results/reproduction.md)")
-    algos["c2e_momentum_key"] = Algo(
-        "c2e_momentum_key", LEARNER, VARIANTS["momentum_key"],
-        "C2E-MARL with the InfoNCE positives from a momentum key encoder psi_bar "
-        "(Algorithm 1 line 1, keep factor algo.key_tau), nothing else changed")
+    # single knobs of the "InfoNCE task too easy" question (reproduction.md sections 1d-1f)
+    knobs = [
+        ("c2e_cw01", "cw01", "C2E-MARL with the InfoNCE loss at weight 0.1 (the paper gives "
+         "no weight; on Co-Comm level with w/o CL and ahead of weight 1, "
+         "docs/results/reproduction.md 1d)"),
+        ("c2e_do01", "do01", "C2E-MARL with dropout 0.1 (Section 5.6) instead of Table 1's "
+         "0.01, nothing else changed (docs/results/reproduction.md 1e)"),
+        ("c2e_momentum_key", "momentum_key", "C2E-MARL with the InfoNCE positives from a "
+         "momentum key encoder psi_bar (Algorithm 1 line 1, keep factor algo.key_tau), "
+         "nothing else changed"),
+    ]
+    algos.update({name: Algo(name, LEARNER, VARIANTS[v], help_) for name, v, help_ in knobs})
     return algos
 
 
