@@ -137,17 +137,16 @@ def run(argv: list[str]) -> dict:
     return report(out, algos, env)
 
 
-def final_means(rows: list[dict], seeds: list[int], names) -> dict:
+def final_means(seed_rows: dict[int, list[dict]], names) -> dict:
     """{name: mean over seeds of each seed's mean of metrics.csv column ``name`` over its
-    final 10% of rows} (the rows of r_avg, `outputs.seed_stats`); NaN or absent values are
-    skipped, and a column no seed has gives NaN. rows: point 0 only."""
+    final 10% of rows} (the rows of r_avg, `outputs.final_count`); NaN or absent values are
+    skipped, and a column no seed has gives NaN. seed_rows: per seed, its rows in episode
+    order (point 0 only)."""
     out = {}
     for name in names:
         per_seed = []
-        for sd in seeds:
-            sel = sorted((r for r in rows if r["seed"] == sd), key=lambda r: r["episode"])
-            k = max(1, int(math.ceil(0.1 * len(sel))))
-            vals = [r.get(name) for r in sel[-k:]]
+        for sel in seed_rows.values():
+            vals = [r.get(name) for r in sel[-outputs.final_count(len(sel)):]]
             vals = [float(v) for v in vals if isinstance(v, (int, float)) and not math.isnan(v)]
             if vals:
                 per_seed.append(float(np.mean(vals)))
@@ -185,14 +184,13 @@ def report(out: str, algos: list[str], env: str, at=DEFAULT_AT,
             if lack:
                 raise ConfigError(f"seeds: {d} has no seed {lack[0]} (accepted: seeds every "
                                   f"run has; this one has {have})")
-            rows = [r for r in rows if r["seed"] in seeds]
         run_seeds = have if seeds is None else sorted(seeds)
         a = outputs.summarize(rows, run_seeds, [{}])["points"][0]["across_seeds"]
         groups[algo] = [outputs.curve(rows, sd, 0) for sd in run_seeds]
-        walls = []
-        for sd in run_seeds:
-            sel = sorted((r for r in rows if r["seed"] == sd), key=lambda r: r["episode"])
-            walls.append(np.array([r.get("wall_s", math.nan) for r in sel], np.float64))
+        seed_rows = {sd: sorted((r for r in rows if r["seed"] == sd), key=lambda r: r["episode"])
+                     for sd in run_seeds}
+        walls = [np.array([r.get("wall_s", math.nan) for r in sel], np.float64)
+                 for sel in seed_rows.values()]
         seed_curves = [(ep, rw, wl) for (ep, rw), wl in zip(groups[algo], walls, strict=True)]
         cs = curve_stats(seed_curves, at, thresholds, window)
         row = {"algo": algo, "r_avg": a["r_avg"], "r_std": a["r_std"],
@@ -205,7 +203,7 @@ def report(out: str, algos: list[str], env: str, at=DEFAULT_AT,
         for thr in thresholds:
             row[f"ep_to_{thr:g}"] = cs["ep_to"][thr]
             row[f"wall_s_to_{thr:g}"] = cs["wall_to"][thr]
-        for name, v in final_means(rows, run_seeds, metrics).items():
+        for name, v in final_means(seed_rows, metrics).items():
             row[f"final.{name}"] = v
         table.append(row)
     cols = list(table[0])
@@ -316,7 +314,7 @@ def report_only(argv: list[str]) -> dict:
                               "accepted: directories written by c2e_jax.train)")
     conf = json.load(open(os.path.join(out, chosen[0], "config.json")))
     env = conf.get("train", conf).get("env", "?")
-    for d in [os.path.join(out, chosen[0]), *refs]:
+    for _, d in _entries(out, chosen, refs):
         with open(os.path.join(d, "metrics.csv"), newline="") as f:
             cols = next(csv.reader(f), [])
         unknown = [m for m in metrics if m not in cols]

@@ -117,12 +117,17 @@ def curve(rows: list[dict], seed, point: int = 0) -> tuple[np.ndarray, np.ndarra
             np.array([r["reward_per_step"] for r in sel], np.float64))
 
 
+def final_count(n: int, final_fraction: float = 0.1) -> int:
+    """How many of a run's n logged rows are its "final 10%" (r_avg's rows; >= 1)."""
+    return max(1, int(math.ceil(final_fraction * n)))
+
+
 def seed_stats(ep: np.ndarray, rew: np.ndarray, final_fraction: float = 0.1) -> dict:
     """r_avg / r_std over the final `final_fraction` of rows and the #Ep estimate."""
     n = len(rew)
     if n == 0:
         return {"r_avg": math.nan, "r_std": math.nan, "ep_converged": None, "episodes": 0}
-    k = max(1, int(math.ceil(final_fraction * n)))
+    k = final_count(n, final_fraction)
     tail = rew[-k:]
     r_avg = float(tail.mean())
     r_first = float(rew[:k].mean())
