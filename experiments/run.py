@@ -344,8 +344,12 @@ def cell_status(cell: Cell) -> tuple[str, dict | None]:
         return "new", None
     summ = outputs.read_json(os.path.join(d, "summary.json"))
     finished = summ is not None and not summ.get("interrupted", True)
-    want = program_dict(parse_args(list(cell.argv)))
+    want_cfg = parse_args(list(cell.argv))
+    want = program_dict(want_cfg)
     have = program_dict(TrainConfig.from_dict(saved["train"]))
+    # the resolved learner too: a preset whose defaults changed since the cell ran
+    for k, (then, now) in want_cfg.learner_drift(saved.get("learner") or {}).items():
+        have[f"learner.{k}"], want[f"learner.{k}"] = then, now
     diff = sorted(k for k in set(want) | set(have) if want.get(k) != have.get(k))
     if finished and not diff:
         return "done", summ

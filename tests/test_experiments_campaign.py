@@ -171,7 +171,7 @@ def test_report_of_cells_without_checkpoints_skips_gif_and_fig5(baseline, tmp_pa
         os.path.join(out, "report", "table2.csv"))
 
 
-def test_rerun_skips_finished_cells(baseline, capsys):
+def test_rerun_skips_finished_cells(baseline, capsys, monkeypatch):
     out = baseline[0]
     mtime = os.path.getmtime(os.path.join(out, "co_comm", "c2e", "metrics.csv"))
     assert run.run([*ARGS, f"out={out}"]) == 0
@@ -190,6 +190,16 @@ def test_rerun_skips_finished_cells(baseline, capsys):
         run.run([*ARGS, f"out={out}", "episodes=8"])
     with pytest.raises(ConfigError, match=r"co_comm/c2e holds .*algo_overrides"):
         run.run([*ARGS, f"out={out}", "algo.gamma=0.9"])
+    # a finished cell of a preset whose defaults changed since is not "done" under the new
+    # ones (the train section alone is the same: algo=c2e, no overrides)
+    from c2e_jax import algos
+
+    e = algos.get("c2e")
+    monkeypatch.setitem(algos.registry(), "c2e", algos.Algo(
+        e.name, e.learner, {**e.overrides, "contrastive_weight": 0.5}, e.help))
+    with pytest.raises(ConfigError, match=r"co_comm/c2e holds a run with another config "
+                                          r"\(learner.contrastive_weight 1.0 there vs 0.5 now"):
+        run.cell_status(run.plan(run.parse([*ARGS, f"out={out}"]))[0])
 
 
 @pytest.mark.slow

@@ -79,6 +79,41 @@ def test_resume_accepts_repeated_values_and_refuses_changes(extended):
     driver.resolve([f"resume={d}", "algo.ensemble_size=5", "algo.lr=1e-3"])
 
 
+def _change_preset_default(monkeypatch, name: str, **fields) -> None:
+    """Make registry entry ``name`` resolve differently, as a later release might."""
+    from c2e_jax import algos
+
+    e = algos.get(name)
+    monkeypatch.setitem(algos.registry(), name, algos.Algo(
+        e.name, e.learner, {**e.overrides, **fields}, e.help, dict(e.train_overrides)))
+
+
+def test_resume_keeps_the_saved_learner_when_a_preset_default_changed(extended, tmp_path,
+                                                                       monkeypatch, capsys):
+    import json
+    import shutil
+
+    base, full, _ = extended
+    d = str(tmp_path / "old")
+    shutil.copytree(full.out_dir, d)
+    _change_preset_default(monkeypatch, "c2e", contrastive_weight=0.5, dropout=0.2)
+    # the same command again does not silently continue the old run under new defaults
+    with pytest.raises(ConfigError, match="already holds a run with another config"):
+        driver.resolve([*base, "episodes=240", f"out={d}"])
+    cfg, resume = driver.resolve([f"resume={d}", "episodes=300"])
+    err = capsys.readouterr().err
+    assert "contrastive_weight 1.0 then, 0.5 now" in err and "dropout 0.01 then, 0.2 now" in err
+    assert resume and cfg.learner_config().contrastive_weight == 1.0
+    assert cfg.learner_config().dropout == 0.01
+    driver.train(cfg, resume=True, learner=FAKE, quiet=True)  # the checkpoint is compatible
+    saved = json.load(open(os.path.join(d, "config.json")))
+    assert saved["learner"]["contrastive_weight"] == 1.0 and saved["learner"]["dropout"] == 0.01
+    assert json.load(open(os.path.join(d, "summary.json")))["episodes_done"] == 300
+    # and a later resume of it is stable (the pinned values are its overrides now)
+    cfg2, _ = driver.resolve([f"resume={d}"])
+    assert cfg2.learner_config() == cfg.learner_config()
+
+
 def test_extending_a_wrapped_buffer_is_refused(tmp_path):
     base = ["env=co_comm", "chunk_episodes=60", "algo.batch_size=256", "progress=false",
             "buffer_capacity=2000", f"out={tmp_path}"]

@@ -127,8 +127,8 @@ def restore(run_dir: str, abstract_state, expect_fp: dict, step: int | None = No
     if isinstance(fp, dict) and isinstance(fp.get("learner"), dict) and learner_defaults:
         missing = {k: v for k, v in learner_defaults.items() if k not in fp["learner"]}
         fp = {**fp, "learner": {**fp["learner"], **missing}}
-    if fp != expect_fp:
-        diff = _diff(fp or {}, expect_fp)
+    if _comparable(fp) != _comparable(expect_fp):
+        diff = _diff(_comparable(fp), _comparable(expect_fp))
         raise CheckpointError(f"resume: checkpoint {path} is incompatible with this run "
                               f"({diff}){hint}")
     try:
@@ -187,6 +187,12 @@ def _restore_older_layout(mngr, step: int, abstract_state, path: str, hint: str)
 def _short(e: BaseException, n: int = 160) -> str:
     s = " ".join(str(e).split())
     return s if len(s) <= n else s[: n - 3] + "..."
+
+
+def _comparable(fp) -> dict:
+    """A fingerprint without ``algo_overrides``: the resolved ``learner`` config decides. (A
+    resumed run whose preset's defaults changed pins its saved values as overrides.)"""
+    return {k: v for k, v in fp.items() if k != "algo_overrides"} if isinstance(fp, dict) else {}
 
 
 def _diff(a: dict, b: dict) -> str:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import json
 
 from c2e_jax import algos
 
@@ -152,6 +153,32 @@ class TrainConfig:
         except (TypeError, ValueError) as e:
             raise ConfigError(f"algo: {_one_line(e)}") from None
 
+    def learner_drift(self, saved_learner: dict) -> dict[str, tuple]:
+        """{field: (saved, now)} where a run's saved learner config (``config.json``'s
+        ``learner``, JSON form) differs from what this config resolves to today, e.g. after
+        a registry default changed. Fields the saved config lacks (added after it was
+        written) are compared with the config class's default, what the older code did; an
+        empty ``saved_learner`` (nothing saved) has no drift."""
+        if not saved_learner:  # nothing saved to compare with
+            return {}
+        now = _json(dataclasses.asdict(self.learner_config()))
+        defaults = _json(dataclasses.asdict(self.learner.config_cls()))
+        return {k: (saved_learner.get(k, defaults.get(k)), v) for k, v in now.items()
+                if saved_learner.get(k, defaults.get(k)) != v}
+
+    def pinned_to(self, saved_learner: dict) -> tuple[TrainConfig, dict]:
+        """(this config with its ``algo_overrides`` extended so that it resolves to
+        ``saved_learner`` again, {field: (saved, now)} of what was pinned). Resuming and
+        evaluating a run rebuild its own learner this way, whatever the presets say now."""
+        drift = self.learner_drift(saved_learner)
+        if not drift:
+            return self, {}
+        current = dataclasses.asdict(self.learner_config())
+        pinned = {k: (tuple(old) if isinstance(current[k], tuple) and old is not None else old)
+                  for k, (old, _) in drift.items()}
+        over = tuple(sorted({**dict(self.algo_overrides), **pinned}.items()))
+        return dataclasses.replace(self, algo_overrides=over), drift
+
     def to_dict(self) -> dict:
         d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
         d["algo_overrides"] = dict(self.algo_overrides)
@@ -167,6 +194,11 @@ class TrainConfig:
         d["sweep"] = tuple((k, tuple(v)) for k, v in d.get("sweep", {}).items())
         names = {f.name for f in dataclasses.fields(cls)}
         return cls(**{k: v for k, v in d.items() if k in names})
+
+
+def _json(d: dict) -> dict:
+    """A config dict in the form ``config.json`` stores it (tuples as lists, ...)."""
+    return json.loads(json.dumps(d, default=str))
 
 
 def _one_line(e: BaseException) -> str:

@@ -359,6 +359,16 @@ def _saved_train_config(run_dir: str) -> TrainConfig | None:
         return None
 
 
+def _saved_learner(run_dir: str) -> dict:
+    """``config.json``'s learner config of a run ({} when unreadable)."""
+    try:
+        with open(os.path.join(run_dir, "config.json")) as f:
+            d = json.load(f).get("learner")
+        return d if isinstance(d, dict) else {}
+    except (OSError, ValueError, AttributeError):
+        return {}
+
+
 def _program_fields(cfg: TrainConfig) -> dict:
     """What two commands must share to be "the same run" (all but where and how it runs)."""
     d = cfg.to_dict()
@@ -382,10 +392,18 @@ def load_run_config(run_dir: str, key: str, pin_capacity: bool = False) -> Train
             saved = json.load(f)
         cfg = TrainConfig.from_dict(saved["train"])
         capacity = int(saved["resolved"]["capacity"])
+        saved_learner = saved.get("learner") or {}
+        if not isinstance(saved_learner, dict):
+            raise TypeError("its 'learner' is not an object")
     except (OSError, ValueError, KeyError, TypeError) as e:
         raise ConfigError(f"{key}={run_dir!r}: {path} is unreadable or not a c2e_jax run "
                           f"config ({type(e).__name__}: {e})") from None
-    cfg = dataclasses.replace(cfg, out=run_dir)
+    # a preset's defaults may have changed since the run was written: it keeps its own
+    cfg, drift = dataclasses.replace(cfg, out=run_dir).pinned_to(saved_learner)
+    if drift:
+        print(f"[train] {run_dir}: algo={cfg.algo} resolves differently today ("
+              + ", ".join(f"{k} {a!r} then, {b!r} now" for k, (a, b) in drift.items())
+              + "); the run keeps its saved values", file=sys.stderr)
     return dataclasses.replace(cfg, buffer_capacity=capacity) if pin_capacity else cfg
 
 
@@ -405,7 +423,8 @@ def resolve(argv: list[str]) -> tuple[TrainConfig, bool]:
         if os.path.isdir(os.path.join(cfg.out_dir, "checkpoints")) and os.listdir(
                 os.path.join(cfg.out_dir, "checkpoints")):
             prev = _saved_train_config(cfg.out_dir)
-            same = prev is not None and _program_fields(prev) == _program_fields(cfg)
+            same = (prev is not None and _program_fields(prev) == _program_fields(cfg)
+                    and not cfg.learner_drift(_saved_learner(cfg.out_dir)))
             if not same:
                 raise ConfigError(
                     f"out={cfg.out_dir!r}: already holds a run with another config; continue "
