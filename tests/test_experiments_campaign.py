@@ -195,10 +195,12 @@ def test_rerun_skips_finished_cells(baseline, capsys, monkeypatch):
     from c2e_jax import algos
 
     e = algos.get("c2e")
+    w = e.config().contrastive_weight
     monkeypatch.setitem(algos.registry(), "c2e", algos.Algo(
-        e.name, e.learner, {**e.overrides, "contrastive_weight": 0.5}, e.help))
+        e.name, e.learner, {**e.overrides, "contrastive_weight": w + 0.5}, e.help))
     with pytest.raises(ConfigError, match=r"co_comm/c2e holds a run with another config "
-                                          r"\(learner.contrastive_weight 1.0 there vs 0.5 now"):
+                                          rf"\(learner.contrastive_weight {w!r} there vs "
+                                          rf"{w + 0.5!r} now"):
         run.cell_status(run.plan(run.parse([*ARGS, f"out={out}"]))[0])
 
 

@@ -11,9 +11,10 @@ Unit level (one `update_step` on a tiny config, the same draws for both sides):
 * ``contrastive_key="momentum"``: the InfoNCE positives come from psi_bar, which follows the
   critic with keep factor key_tau.
 Trainer level: the presets ``c2e_paper_literal`` (one update per env step) and
-``c2e_paper_text`` run one chunk each; the single-knob presets ``c2e_cw01`` (InfoNCE
-weight), ``c2e_do01`` (dropout) and ``c2e_momentum_key`` differ from ``c2e`` in their one
-field only, down to the traced hyperparameter leaf where the field is one.
+``c2e_paper_text`` run one chunk each; the single-knob presets ``c2e_cw1`` (InfoNCE
+weight 1, the default before 2026-12-14), ``c2e_do01`` (dropout) and ``c2e_momentum_key``
+differ from ``c2e`` in their one field only, down to the traced hyperparameter leaf where the
+field is one; ``c2e_cw01`` (weight 0.1 explicitly) is ``c2e`` today.
 """
 
 from __future__ import annotations
@@ -155,7 +156,7 @@ def test_reading_presets_run_one_chunk(algo):
 
 
 @pytest.mark.parametrize("algo, field, old, new", [
-    ("c2e_cw01", "contrastive_weight", 1.0, 0.1),
+    ("c2e_cw1", "contrastive_weight", 0.1, 1.0),
     ("c2e_do01", "dropout", 0.01, 0.1),
     ("c2e_momentum_key", "contrastive_key", "online", "momentum"),
 ])
@@ -170,3 +171,9 @@ def test_single_knob_presets_change_their_field_only(algo, field, old, new):
     if isinstance(new, float):                      # a traced (sweepable) leaf
         assert float(getattr(default_hparams(lc), field)) == pytest.approx(new)
     assert dataclasses.replace(cw, algo="c2e") == base  # same trainer settings
+
+
+def test_explicit_weight_preset_is_the_default_today():
+    """``c2e_cw01`` pins weight 0.1, which ``c2e`` resolves to since the 2026-12-14 switch."""
+    a, b = (parse_args([*TINY, f"algo={x}"]).learner_config() for x in ("c2e", "c2e_cw01"))
+    assert a == b and a.contrastive_weight == pytest.approx(0.1)

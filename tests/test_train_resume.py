@@ -96,18 +96,21 @@ def test_resume_keeps_the_saved_learner_when_a_preset_default_changed(extended, 
     base, full, _ = extended
     d = str(tmp_path / "old")
     shutil.copytree(full.out_dir, d)
-    _change_preset_default(monkeypatch, "c2e", contrastive_weight=0.5, dropout=0.2)
+    was = json.load(open(os.path.join(d, "config.json")))["learner"]
+    w, p = was["contrastive_weight"], was["dropout"]
+    _change_preset_default(monkeypatch, "c2e", contrastive_weight=w + 0.5, dropout=0.2)
     # the same command again does not silently continue the old run under new defaults
     with pytest.raises(ConfigError, match="already holds a run with another config"):
         driver.resolve([*base, "episodes=240", f"out={d}"])
     cfg, resume = driver.resolve([f"resume={d}", "episodes=300"])
     err = capsys.readouterr().err
-    assert "contrastive_weight 1.0 then, 0.5 now" in err and "dropout 0.01 then, 0.2 now" in err
-    assert resume and cfg.learner_config().contrastive_weight == 1.0
-    assert cfg.learner_config().dropout == 0.01
+    assert f"contrastive_weight {w!r} then, {w + 0.5!r} now" in err
+    assert f"dropout {p!r} then, 0.2 now" in err
+    assert resume and cfg.learner_config().contrastive_weight == w
+    assert cfg.learner_config().dropout == p
     driver.train(cfg, resume=True, learner=FAKE, quiet=True)  # the checkpoint is compatible
     saved = json.load(open(os.path.join(d, "config.json")))
-    assert saved["learner"]["contrastive_weight"] == 1.0 and saved["learner"]["dropout"] == 0.01
+    assert saved["learner"]["contrastive_weight"] == w and saved["learner"]["dropout"] == p
     assert json.load(open(os.path.join(d, "summary.json")))["episodes_done"] == 300
     # and a later resume of it is stable (the pinned values are its overrides now)
     cfg2, _ = driver.resolve([f"resume={d}"])

@@ -14,8 +14,8 @@ def _algos() -> dict:
     from c2e_jax.algos import Algo
 
     entries = [
-        ("c2e", "c2e", "C2E-MARL: K critics, random-min target, contrastive loss (paper "
-         "defaults)"),
+        ("c2e", "c2e", "C2E-MARL: K critics, random-min target, contrastive loss at weight 0.1 "
+         "(paper defaults; the weight is ours, see algo=c2e_cw1)"),
         ("c2e_no_en", "wo_en", "C2E-MARL w/o En: one critic, contrastive loss kept"),
         ("c2e_no_cl", "wo_cl", "C2E-MARL w/o CL: K critics, no contrastive loss"),
         ("c2e_no_en_cl", "wo_en_cl", "C2E-MARL w/o En&CL: one critic, no contrastive loss "
@@ -40,9 +40,11 @@ def _algos() -> dict:
         "with replacement (Section 4.2), dropout 0.1 (Section 5.6); MAAC's schedule")
     # single knobs of the "InfoNCE task too easy" question (reproduction.md sections 1d-1f)
     knobs = [
-        ("c2e_cw01", "cw01", "C2E-MARL with the InfoNCE loss at weight 0.1 (the paper gives "
-         "no weight; on Co-Comm level with w/o CL and ahead of weight 1, "
+        ("c2e_cw1", "cw1", "C2E-MARL with the InfoNCE loss at weight 1 (Eq. 9 simply added; "
+         "the default before 2026-12-14, behind weight 0.1 on Co-Comm, "
          "docs/results/reproduction.md 1d)"),
+        ("c2e_cw01", "cw01", "C2E-MARL with the InfoNCE loss at weight 0.1 explicitly (= "
+         "algo=c2e since 2026-12-14; kept so that older commands run unchanged)"),
         ("c2e_do01", "do01", "C2E-MARL with dropout 0.1 (Section 5.6) instead of Table 1's "
          "0.01, nothing else changed (docs/results/reproduction.md 1e)"),
         ("c2e_momentum_key", "momentum_key", "C2E-MARL with the InfoNCE positives from a "

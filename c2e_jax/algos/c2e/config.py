@@ -9,7 +9,8 @@ Defaults follow the paper's Table 1 (actor [128, 128], encoder [128], critic lin
 lr 1e-3 with Adam, K = 5, dropout 0.01, gamma 0.99, tau 0.995) and MAAC for the rest
 (batch 1024, alpha = 1 / reward_scale = 0.01, 4 attention heads, weight decay 1e-3 on the
 critic, gradient clips 10 N and 0.5, regularisers 1e-3). Choices the paper leaves open are
-recorded in ``docs/decisions.md``.
+recorded in ``docs/decisions.md``; one of them is the weight of the InfoNCE loss (Eq. 9
+gives none): 0.1, the best-measured reading (docs/results/reproduction.md sections 1d, 4).
 
 Ablations (paper Section 5.5) are config values, see `C2EConfig.variant`:
 
@@ -48,7 +49,9 @@ VARIANTS: dict[str, dict] = {
     "paper_literal": {"nested_updates": True, "target_policy": "target",
                       "contrastive_key": "momentum", "bootstrap_mode": "mask"},
     "paper_text": {"target_policy": "online", "bootstrap_mode": "resample", "dropout": 0.1},
-    # the InfoNCE loss at a tenth of the weight (Eq. 9 gives none; reproduction.md section 1d)
+    # the InfoNCE weight, explicitly: 1 is Eq. 9 simply added to the TD loss (the default
+    # before 2026-12-14), 0.1 today's default (Eq. 9 gives none; reproduction.md 1d, 4)
+    "cw1": {"contrastive_weight": 1.0},
     "cw01": {"contrastive_weight": 0.1},
     # single knobs of the "InfoNCE task too easy" question (reproduction.md sections 1d-1f)
     "do01": {"dropout": 0.1},
@@ -64,7 +67,8 @@ FIELD_HELP = {
     "gamma": "discount factor",
     "tau": "target keep factor: target <- tau target + (1 - tau) online (paper: 0.995)",
     "alpha": "entropy temperature = 1 / MAAC's reward_scale (0.01)",
-    "contrastive_weight": "weight of the InfoNCE loss (0 = w/o CL: not compiled)",
+    "contrastive_weight": "weight of the InfoNCE loss (0 = w/o CL: not compiled; the paper "
+                          "gives none, default 0.1)",
     "contrastive_temperature": "InfoNCE temperature of Eq. 9",
     "bootstrap_prob": "Bernoulli probability of the per-member bootstrap masks",
     "critic_weight_decay": "L2 weight decay inside the critic's Adam (MAAC: 1e-3)",
@@ -157,7 +161,7 @@ class C2EConfig:
     gamma: float = 0.99
     tau: float = 0.995
     alpha: float = 0.01
-    contrastive_weight: float = 1.0
+    contrastive_weight: float = 0.1  # Eq. 9 gives none; docs/decisions.md ("InfoNCE weight")
     contrastive_temperature: float = 1.0
     bootstrap_prob: float = 0.5
     # MAAC constants
