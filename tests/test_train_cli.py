@@ -105,6 +105,34 @@ def test_presets_and_overrides():
     assert cli.parse_args(["episodes=1205"]).num_iterations == 101
 
 
+def test_learner_drift_against_a_saved_learner_config():
+    """`TrainConfig.learner_drift` / `pinned_to`, the basis of resuming a run whose preset
+    changed: tuples compare with their JSON lists, a field the saved config lacks counts as
+    the class default, nothing saved means no drift."""
+    import dataclasses
+    import json
+
+    c = cli.parse_args(["algo=c2e_no_cl", "algo.actor_hidden=[64,64]"])
+    saved = json.loads(json.dumps(dataclasses.asdict(c.learner_config())))
+    assert c.learner_drift(saved) == {} and c.learner_drift({}) == {}
+    older = {k: v for k, v in saved.items() if k != "key_tau"}  # written before key_tau
+    assert c.learner_drift(older) == {}
+    old = {**saved, "dropout": 0.2, "actor_hidden": [32], "key_tau": 0.9}
+    drift = c.learner_drift(old)
+    assert drift == {"dropout": (0.2, 0.01), "actor_hidden": ([32], [64, 64]),
+                     "key_tau": (0.9, 0.995)}
+    pinned, d2 = c.pinned_to(old)
+    assert d2 == drift and pinned.learner_drift(old) == {}
+    lc = pinned.learner_config()
+    assert (lc.dropout, lc.actor_hidden, lc.key_tau, lc.contrastive_weight) == (
+        0.2, (32,), 0.9, 0.0)
+    assert c.pinned_to(saved) == (c, {})
+    # the pinned overrides have the form the command line gives them (tuples, not lists)
+    given = cli.parse_args(["algo=c2e_no_cl", "algo.actor_hidden=[32]", "algo.dropout=0.2",
+                            "algo.key_tau=0.9"])
+    assert pinned.algo_overrides == given.algo_overrides
+
+
 def test_sweep_grid_and_config_roundtrip():
     c = cli.parse_args(["sweep.lr=[1e-3,5e-4]", "sweep.dropout=[0.01,0.1]", "seeds=2",
                         "episodes=120"])
