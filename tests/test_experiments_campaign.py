@@ -20,6 +20,7 @@ import subprocess
 import sys
 
 import pytest
+import trainer_checks
 
 from c2e_jax import algos
 from c2e_jax.train.config import ConfigError
@@ -192,12 +193,8 @@ def test_rerun_skips_finished_cells(baseline, capsys, monkeypatch):
         run.run([*ARGS, f"out={out}", "algo.gamma=0.9"])
     # a finished cell of a preset whose defaults changed since is not "done" under the new
     # ones (the train section alone is the same: algo=c2e, no overrides)
-    from c2e_jax import algos
-
-    e = algos.get("c2e")
-    w = e.config().contrastive_weight
-    monkeypatch.setitem(algos.registry(), "c2e", algos.Algo(
-        e.name, e.learner, {**e.overrides, "contrastive_weight": w + 0.5}, e.help))
+    w = algos.get("c2e").config().contrastive_weight
+    trainer_checks.change_preset_default(monkeypatch, "c2e", contrastive_weight=w + 0.5)
     with pytest.raises(ConfigError, match=r"co_comm/c2e holds a run with another config "
                                           rf"\(learner.contrastive_weight {w!r} there vs "
                                           rf"{w + 0.5!r} now"):

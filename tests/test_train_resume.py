@@ -79,15 +79,6 @@ def test_resume_accepts_repeated_values_and_refuses_changes(extended):
     driver.resolve([f"resume={d}", "algo.ensemble_size=5", "algo.lr=1e-3"])
 
 
-def _change_preset_default(monkeypatch, name: str, **fields) -> None:
-    """Make registry entry ``name`` resolve differently, as a later release might."""
-    from c2e_jax import algos
-
-    e = algos.get(name)
-    monkeypatch.setitem(algos.registry(), name, algos.Algo(
-        e.name, e.learner, {**e.overrides, **fields}, e.help, dict(e.train_overrides)))
-
-
 def test_resume_keeps_the_saved_learner_when_a_preset_default_changed(extended, tmp_path,
                                                                        monkeypatch, capsys):
     import json
@@ -98,7 +89,8 @@ def test_resume_keeps_the_saved_learner_when_a_preset_default_changed(extended, 
     shutil.copytree(full.out_dir, d)
     was = json.load(open(os.path.join(d, "config.json")))["learner"]
     w, p = was["contrastive_weight"], was["dropout"]
-    _change_preset_default(monkeypatch, "c2e", contrastive_weight=w + 0.5, dropout=0.2)
+    trainer_checks.change_preset_default(monkeypatch, "c2e", contrastive_weight=w + 0.5,
+                                         dropout=0.2)
     # the same command again does not silently continue the old run under new defaults
     with pytest.raises(ConfigError, match="already holds a run with another config"):
         driver.resolve([*base, "episodes=240", f"out={d}"])

@@ -25,6 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from c2e_jax import algos
 from c2e_jax.train import checkpoint as ck
 from c2e_jax.train.cli import parse_args
 from c2e_jax.train.driver import train
@@ -181,3 +182,11 @@ def check_evaluates(run_dir, episodes: int = 3) -> dict:
 def run_dir_files_ok(out_dir) -> None:
     for name in ("config.json", "summary.json", "curves.png", "metrics.csv"):
         assert os.path.getsize(os.path.join(out_dir, name)) > 0, name
+
+
+def change_preset_default(monkeypatch, name: str, **fields) -> None:
+    """Make registry entry ``name`` resolve to other learner defaults, as a later release
+    might (undone by ``monkeypatch`` at the end of the test)."""
+    e = algos.get(name)
+    monkeypatch.setitem(algos.registry(), name, algos.Algo(
+        e.name, e.learner, {**e.overrides, **fields}, e.help, dict(e.train_overrides)))

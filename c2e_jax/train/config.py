@@ -162,9 +162,8 @@ class TrainConfig:
         if not saved_learner:  # nothing saved to compare with
             return {}
         now = _json(dataclasses.asdict(self.learner_config()))
-        defaults = _json(dataclasses.asdict(self.learner.config_cls()))
-        return {k: (saved_learner.get(k, defaults.get(k)), v) for k, v in now.items()
-                if saved_learner.get(k, defaults.get(k)) != v}
+        then = {**_json(dataclasses.asdict(self.learner.config_cls())), **saved_learner}
+        return {k: (then.get(k), v) for k, v in now.items() if then.get(k) != v}
 
     def pinned_to(self, saved_learner: dict) -> tuple[TrainConfig, dict]:
         """(this config with its ``algo_overrides`` extended so that it resolves to

@@ -361,12 +361,9 @@ def _saved_train_config(run_dir: str) -> TrainConfig | None:
 
 def _saved_learner(run_dir: str) -> dict:
     """``config.json``'s learner config of a run ({} when unreadable)."""
-    try:
-        with open(os.path.join(run_dir, "config.json")) as f:
-            d = json.load(f).get("learner")
-        return d if isinstance(d, dict) else {}
-    except (OSError, ValueError, AttributeError):
-        return {}
+    saved = outputs.read_json(os.path.join(run_dir, "config.json"))
+    d = saved.get("learner") if isinstance(saved, dict) else None
+    return d if isinstance(d, dict) else {}
 
 
 def _program_fields(cfg: TrainConfig) -> dict:
