@@ -784,7 +784,7 @@ def build(out: str, gif: bool = True, fig5: bool = True, reps: int = stats.REPS,
             g = os.path.join(rep, f"c2e_{task}.gif")
             try:
                 res = evaluate(c.dir, episodes=eval_episodes, seed=seed, gif=g)
-            except CheckpointError as e:  # e.g. a cell copied without its checkpoints/
+            except (CheckpointError, ConfigError) as e:  # copied without checkpoints/, merged
                 skipped.append(f"{tl}: no GIF or offline evaluation of {c.key} "
                                f"({_relative_to(out, str(e))})")
                 continue

@@ -333,13 +333,8 @@ def train(cfg: TrainConfig, resume: bool = False, env=None, learner=None,
     if writer:
         outputs.write_json(os.path.join(out, "summary.json"), summary)
     if rows and writer:
-        groups = {}
-        for p, point in enumerate(points):
-            label = cfg.algo + ("" if not point else " " + ",".join(f"{k}={v}"
-                                                                    for k, v in point.items()))
-            groups[label] = [outputs.curve(rows, s, p) for s in dict.fromkeys(seeds)]
-        outputs.plot_curves(os.path.join(out, "curves.png"), groups,
-                            title=f"{cfg.env}: reward per step, mean ± std over seeds")
+        outputs.plot_run(os.path.join(out, "curves.png"), rows, seeds, points,
+                         algo=cfg.algo, env=cfg.env)
     if diverged:
         raise DivergedError(diverged)
     if interrupted:
@@ -395,6 +390,11 @@ def load_run_config(run_dir: str, key: str, pin_capacity: bool = False) -> Train
     except (OSError, ValueError, KeyError, TypeError) as e:
         raise ConfigError(f"{key}={run_dir!r}: {path} is unreadable or not a c2e_jax run "
                           f"config ({type(e).__name__}: {e})") from None
+    if "merged_from" in saved:  # experiments.merge: rows and statistics, no checkpoint
+        shards = ", ".join(str(m.get("dir", "?")) for m in saved["merged_from"] or ())
+        raise ConfigError(f"{key}={run_dir!r}: merged from the seed shards [{shards}] by "
+                          "experiments.merge and has no checkpoint; use a shard, then merge "
+                          "again")
     # a preset's defaults may have changed since the run was written: it keeps its own
     cfg, drift = dataclasses.replace(cfg, out=run_dir).pinned_to(saved_learner)
     if drift:

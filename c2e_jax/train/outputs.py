@@ -185,6 +185,16 @@ def _json_default(o):
 
 
 # ------------------------------------------------------------------------------- plots
+def plot_run(path: str, rows: list[dict], seeds: list[int], points: list[dict], *,
+             algo: str, env: str) -> None:
+    """A run directory's curves.png: one curve per sweep point, mean +- std over seeds."""
+    groups = {}
+    for p, point in enumerate(points):
+        label = algo + ("" if not point else " " + ",".join(f"{k}={v}" for k, v in point.items()))
+        groups[label] = [curve(rows, s, p) for s in dict.fromkeys(seeds)]
+    plot_curves(path, groups, title=f"{env}: reward per step, mean ± std over seeds")
+
+
 def smooth(y: np.ndarray, w: int) -> np.ndarray:
     if w <= 1 or len(y) < w:
         return y
