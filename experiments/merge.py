@@ -225,18 +225,17 @@ def parse(argv: list[str]) -> tuple[list[str], str]:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    if any(a in ("-h", "--help", "help") for a in argv):
-        print(__doc__)
+    if not argv or {"-h", "--help", "help"} & set(argv):
+        print(__doc__)  # no arguments: the usage
         return 0
     try:
         runs, out = parse(argv)
-        summary = merge(runs, out)
-    except ConfigError as e:
+        s = merge(runs, out)
+    except ConfigError as e:  # one line naming the problem; nothing written
         print(f"error: {e}", file=sys.stderr)
         return 2
-    n = summary["points"][0]["across_seeds"]["n_seeds"]
-    print(f"[merge] {len(runs)} shards, {n} seeds -> {out}: r_avg {summary['r_avg']:+.4f} "
-          f"r_std {summary['r_std']:.4f}", file=sys.stderr)
+    print(f"[merge] {len(runs)} shards, {s['points'][0]['across_seeds']['n_seeds']} seeds -> "
+          f"{out}: r_avg {s['r_avg']:+.4f} r_std {s['r_std']:.4f}", file=sys.stderr)
     return 0
 
 
