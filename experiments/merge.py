@@ -14,13 +14,14 @@ plus ``merged_from``), ``metrics.csv`` (every shard's rows, ordered as one run's
 has no checkpoint: resume or extend a shard, then merge again.
 
 The shards must be finished (not interrupted, all planned episodes), of one task and
-algorithm, and have the same train config (all but ``seed``, ``seeds``, ``out``, ``resume``
-and the keys a resume may change), learner config and env; their seed ranges must not
-overlap and together must be one range. A sweep with a single point is the learner config
-with that value (the sweep leaf overrides it) and is folded into it before the comparison,
-unless the fold turns a zero into a non-zero value or back, the one static switch of the
-registry's learners (``contrastive_weight=0`` is "w/o CL" and not compiled). Exit codes:
-0 written, 2 bad arguments or shards that are not one experiment.
+algorithm, and have the same train config (all but ``seed``, ``seeds``, ``out``,
+``resume`` and the keys a resume may change, ``episodes`` excepted), learner config and
+env; their seed ranges must not overlap and together must be one range. A sweep with a
+single point is the learner config with that value (the sweep leaf overrides it) and is
+folded into it before the comparison, unless the fold turns a zero into a non-zero value
+or back, the one static switch of the registry's learners (``contrastive_weight=0`` is
+"w/o CL" and not compiled). Exit codes: 0 written, 2 bad arguments or shards that are not
+one experiment.
 """
 
 from __future__ import annotations
@@ -30,12 +31,9 @@ import os
 import sys
 
 from c2e_jax.train import outputs
-from c2e_jax.train.cli import RESUME_OVERRIDABLE
 from c2e_jax.train.config import ConfigError, TrainConfig
+from experiments.run import program_dict
 
-# train-config keys in which shards of one cell differ, or that do not change what a run
-# computes
-SHARD_KEYS = ("seed", "seeds", "out", "resume", *RESUME_OVERRIDABLE)
 MERGED_FILES = ("config.json", "summary.json", "metrics.csv", "curves.png")
 
 
@@ -105,7 +103,11 @@ def fold_single_points(config: dict, rows: list[dict], where: str) -> tuple[dict
 
 
 def _program(config: dict) -> dict:
-    train = {k: v for k, v in config["train"].items() if k not in SHARD_KEYS}
+    """What a shard computes, as the campaign compares cells (`experiments.run.program_dict`:
+    episodes included), less the seeds in which shards of one cell differ."""
+    train = program_dict(TrainConfig.from_dict(config["train"]))
+    for k in ("seed", "seeds"):
+        train.pop(k, None)
     return {"train": train, "learner": config["learner"], "env": config.get("env")}
 
 
@@ -179,10 +181,10 @@ def merge(run_dirs: list[str], out: str) -> dict:
 
     cols = list(shards[0]["rows"][0])
     summary = outputs.summarize(rows, run_seeds, points)
-    last = shards[0]["summary"]
-    summary.update({"env": last.get("env"), "algo": last.get("algo"),
-                    "episodes_done": last.get("episodes_done"),
-                    "episodes_planned": last.get("episodes_planned"),
+    first = shards[0]["summary"]
+    summary.update({"env": first.get("env"), "algo": first.get("algo"),
+                    "episodes_done": first.get("episodes_done"),
+                    "episodes_planned": first.get("episodes_planned"),
                     "wall_s": sum(float(s["summary"].get("wall_s") or 0.0) for s in shards),
                     "interrupted": False, "diverged": None, "merged_from": merged_from})
     os.makedirs(out, exist_ok=True)

@@ -135,10 +135,15 @@ def test_shards_of_another_experiment_are_refused(runs, tmp_path):
     def seed_3(c):
         c["train"]["seed"] = 3
 
+    def longer(c):
+        c["train"]["episodes"] = 32
+
     refused([a, copy_run(b, str(tmp_path / "tau"), config=learner_tau)],
             r"another experiment .*learner\.tau 0\.995 vs 0\.9")
     refused([a, copy_run(b, str(tmp_path / "envs"), config=n_envs)],
             r"another experiment .*train\.n_envs 4 vs 8")
+    refused([a, copy_run(b, str(tmp_path / "long"), config=longer)],
+            r"another experiment .*train\.episodes 16 vs 32")
     refused([a, runs["whole"]], "seed 0 is in both")
     refused([a, copy_run(b, str(tmp_path / "gap"), config=seed_3)], r"seeds \[2\] are missing")
     refused([a], "at least two")
