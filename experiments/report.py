@@ -1,5 +1,6 @@
 """`python -m experiments.report DIR [gif=true] [fig5=true] [reps=2000] [seed=0]
-[eval_episodes=12]`: the report page of a campaign written by `experiments.run`.
+[eval_episodes=12] [checkpoints=[RUN_DIR,...]]`: the report page of a campaign written by
+`experiments.run`.
 
 Writes ``DIR/report.md`` and, under ``DIR/report/``:
 
@@ -18,6 +19,14 @@ Writes ``DIR/report.md`` and, under ``DIR/report/``:
   ensemble std over training);
 * ``c2e_<task>.gif``: one greedy episode of the C2E policy (`c2e_jax.evaluate.evaluate`);
 * ``marl_eval.json``: the results in marl-eval's JSON format (`experiments.export`).
+
+Fig. 5 and the GIF need a checkpoint. A cell merged from seed shards (`experiments.merge`)
+or copied without ``checkpoints/`` (as committed under docs/results) has none: pass
+``checkpoints=[SHARD_DIR,...]``, run directories of the cell's own shards that still hold
+their checkpoints (same env, algo and learner, seeds among the cell's, as many episodes).
+The first one matching a C2E cell stands in for it; its diagnostics are cached in the cell as
+``fig5.json`` and ``evaluation.json`` (beside the GIF under ``report/``), so later reports
+keep them without the shard.
 
 Every statistic is recomputed from the cells' metrics.csv (`experiments.stats`), so the
 report of an interrupted-and-resumed campaign equals that of an uninterrupted one.
@@ -50,6 +59,8 @@ FIELDS = {
     "reps": (int, stats.REPS, "bootstrap replicates of every CI"),
     "seed": (int, 0, "seed of the bootstrap and of the evaluation episodes"),
     "eval_episodes": (int, 12, "evaluation episodes per policy mode for the GIF task"),
+    "checkpoints": (list[str], [], "run dirs with checkpoints standing in for merged C2E "
+                    "cells (their own seed shards) for Fig. 5 and the GIF"),
 }
 
 
@@ -563,22 +574,71 @@ def _relative_to(out: str, msg: str) -> str:
     return msg.replace(os.path.abspath(out), "DIR")
 
 
-def fig5_for_cell(run_dir: str, **kw) -> dict:
-    """``run_dir/fig5.json``: cached diagnostics (recomputed when the run has moved on);
-    {"skipped": reason} for cells without an attention ensemble or a checkpoint."""
-    path = os.path.join(run_dir, "fig5.json")
-    summ = outputs.read_json(os.path.join(run_dir, "summary.json"))
-    cached = outputs.read_json(path)
+def _has_checkpoint(run_dir: str) -> bool:
+    d = os.path.join(run_dir, "checkpoints")
+    return os.path.isdir(d) and any(x.isdigit() for x in os.listdir(d))
+
+
+def _cached(cell_dir: str, name: str) -> dict | None:
+    """``cell_dir/name`` when it was computed at the cell's final episode, else None."""
+    summ = outputs.read_json(os.path.join(cell_dir, "summary.json"))
+    cached = outputs.read_json(os.path.join(cell_dir, name))
     if cached and summ and cached.get("episode") == summ.get("episodes_done"):
+        return cached
+    return None
+
+
+def fig5_for_cell(run_dir: str, source: str = "", **kw) -> dict:
+    """``run_dir/fig5.json``: cached diagnostics (recomputed when the run has moved on),
+    computed from the checkpoint of `source` (a stand-in shard, `stand_ins`) or else of
+    `run_dir`; {"skipped": reason} for cells without an attention ensemble or a checkpoint."""
+    cached = _cached(run_dir, "fig5.json")
+    if cached:
         return cached
     from c2e_jax.train.checkpoint import CheckpointError
 
     try:
-        res = ensemble_diagnostics(run_dir, **kw)
+        res = ensemble_diagnostics(source or run_dir, **kw)
     except (ValueError, ConfigError, CheckpointError) as e:
         return {"skipped": str(e)}
-    outputs.write_json(path, res)
+    outputs.write_json(os.path.join(run_dir, "fig5.json"), res)
     return res
+
+
+def stand_ins(cells: dict[str, CellData], checkpoints: list[str]) -> dict[str, str]:
+    """{cell key: run dir} for the C2E cells without a checkpoint of their own: the first of
+    `checkpoints` that is one of the cell's shards (same env, algo and learner config, its
+    seeds among the cell's, as many episodes done). ConfigError (one line) for an entry that
+    has no checkpoint or matches no such cell."""
+    found: dict[str, str] = {}
+    picked = (_pick_c2e(cells, t) for t in dict.fromkeys(c.task for c in cells.values()))
+    targets = [c for c in picked if c is not None and c.status == "done"
+               and not _has_checkpoint(c.dir)]
+    for d in checkpoints:
+        if not _has_checkpoint(d):
+            raise ConfigError(f"checkpoints: {d!r} has no checkpoints/ (accepted: run "
+                              "directories written by c2e_jax.train with ckpt_every > 0)")
+        cfg = outputs.read_json(os.path.join(d, "config.json")) or {}
+        summ = outputs.read_json(os.path.join(d, "summary.json")) or {}
+        t = cfg.get("train", {})
+        seeds = set(range(int(t.get("seed", 0)), int(t.get("seed", 0)) + int(t.get("seeds", 0))))
+        match = None
+        for c in targets:
+            ccfg = outputs.read_json(os.path.join(c.dir, "config.json")) or {}
+            ct = ccfg.get("train", {})
+            cseeds = {int(r["seed"]) for r in c.rows}
+            if (t.get("env") == ct.get("env") and t.get("algo") == ct.get("algo")
+                    and cfg.get("learner") == ccfg.get("learner") and seeds and seeds <= cseeds
+                    and summ.get("episodes_done") == c.episodes):
+                match = c
+                break
+        if match is None:
+            raise ConfigError(
+                f"checkpoints: {d!r} is not a shard of any C2E cell without a checkpoint of "
+                "this campaign (same env, algo and learner, seeds among the cell's, as many "
+                "episodes); cells: " + (", ".join(c.key for c in targets) or "none"))
+        found.setdefault(match.key, d)
+    return found
 
 
 def plot_fig5(path: str, diag: dict, c: CellData, title: str, figures: dict, reps: int,
@@ -647,10 +707,12 @@ def _figure_md(name: str, figures: dict) -> str:
 
 
 def build(out: str, gif: bool = True, fig5: bool = True, reps: int = stats.REPS,
-          seed: int = 0, eval_episodes: int = 12) -> dict:
-    """Write DIR/report.md and DIR/report/*; returns {tables: {name: rows}, figures, ...}."""
+          seed: int = 0, eval_episodes: int = 12, checkpoints: list[str] | None = None) -> dict:
+    """Write DIR/report.md and DIR/report/*; returns {tables: {name: rows}, figures, ...}.
+    `checkpoints`: run dirs standing in for checkpoint-less C2E cells (`stand_ins`)."""
     man = load_campaign(out)
     cells = load_cells(out, man)
+    sources = stand_ins(cells, list(checkpoints or []))
     rep = os.path.join(out, "report")
     os.makedirs(rep, exist_ok=True)
     figures: dict = {}
@@ -766,8 +828,9 @@ def build(out: str, gif: bool = True, fig5: bool = True, reps: int = stats.REPS,
         if c is None:
             continue
         tl = paper_values.TASK_LABELS.get(task, task)
+        src = sources.get(c.key, "")
         if fig5:
-            diag = fig5_for_cell(c.dir, seed=seed)
+            diag = fig5_for_cell(c.dir, source=src, seed=seed)
             if "skipped" in diag:
                 skipped.append(f"{tl}: no Fig. 5 diagnostics of {c.key} "
                                f"({_relative_to(out, diag['skipped'])})")
@@ -782,24 +845,37 @@ def build(out: str, gif: bool = True, fig5: bool = True, reps: int = stats.REPS,
             from c2e_jax.train.checkpoint import CheckpointError
 
             g = os.path.join(rep, f"c2e_{task}.gif")
-            try:
-                res = evaluate(c.dir, episodes=eval_episodes, seed=seed, gif=g)
-            except (CheckpointError, ConfigError) as e:  # copied without checkpoints/, merged
-                skipped.append(f"{tl}: no GIF or offline evaluation of {c.key} "
-                               f"({_relative_to(out, str(e))})")
-                continue
+            res = _cached(c.dir, "evaluation.json")
+            if not (res and res.get("episodes") == eval_episodes and os.path.isfile(g)):
+                try:
+                    res = evaluate(src or c.dir, episodes=eval_episodes, seed=seed, gif=g)
+                except (CheckpointError, ConfigError) as e:  # copied without checkpoints/
+                    skipped.append(f"{tl}: no GIF or offline evaluation of {c.key} "
+                                   f"({_relative_to(out, str(e))})")
+                    continue
+                run_cfg = outputs.read_json(os.path.join(src or c.dir, "config.json")) or {}
+                res["seed"] = int(run_cfg.get("train", {}).get("seed", 0))  # of run 0
+                outputs.write_json(os.path.join(c.dir, "evaluation.json"), res)
             evals.append({"task": task, "cell": c.key, "episode": res["episode"],
+                          "run": _relative_to(out, res["run"]), "seed": res.get("seed", 0),
                           "greedy": res["greedy_reward_per_step"],
                           "stochastic": res["stochastic_reward_per_step"],
                           "gif": f"report/c2e_{task}.gif"})
             fig_md.append(f"![{tl}: one greedy C2E-MARL episode](report/c2e_{task}.gif)")
     if evals:
-        ecols = ["task", "cell", "episode", "greedy", "stochastic", "gif"]
+        ecols = ["task", "cell", "episode", "run", "seed", "greedy", "stochastic", "gif"]
         tables["evaluation"] = evals
         save_table(rep, "evaluation", evals, ecols, "Offline evaluation of C2E-MARL")
         md += ["", "## Offline evaluation of the C2E-MARL policies", "",
-               f"Reward per step over {eval_episodes} episodes per mode (run 0 = seed 0).", "",
+               f"Reward per step over {eval_episodes} episodes per mode (run 0 of the run "
+               "directory `run`, whose seed is `seed`).", "",
                *_md_plain(evals, ecols)]
+    if sources:
+        md += ["", "## Checkpoints from seed shards", "",
+               "These cells have no checkpoint of their own (merged from seed shards); Fig. 5 "
+               "(a, b) and the GIF come from run 0 of the shard named, given with "
+               "`checkpoints=` and cached in the cell (`fig5.json`, `evaluation.json`):", "",
+               *(f"- {k}: `{v}`" for k, v in sources.items())]
     if skipped:
         md += ["", "## Skipped", "", *(f"- {x}" for x in skipped)]
     # ---- against the paper

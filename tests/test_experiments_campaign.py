@@ -172,6 +172,48 @@ def test_report_of_cells_without_checkpoints_skips_gif_and_fig5(baseline, tmp_pa
         os.path.join(out, "report", "table2.csv"))
 
 
+@pytest.mark.slow
+def test_report_takes_fig5_and_gif_from_a_shard_with_checkpoints(baseline, tmp_path):
+    """A C2E cell without checkpoints (merged, or copied as under docs/results) gets Fig. 5
+    and the GIF from `checkpoints=[SHARD]`, one of its own shards; they are cached in the
+    cell and kept by a later report without the shard. A directory without checkpoints, or
+    one that is not a shard of the cell, is refused with a one-line error."""
+    import shutil
+
+    out, _, _ = baseline
+    copy = str(tmp_path / "copy")
+    shutil.copytree(out, copy, ignore=shutil.ignore_patterns(
+        "checkpoints", "fig5.json", "evaluation.json", "report", "report.md"))
+    shard = os.path.join(out, "co_comm", "c2e")
+    with pytest.raises(ConfigError, match="has no checkpoints/"):
+        report.build(copy, reps=100, eval_episodes=2,
+                     checkpoints=[os.path.join(copy, "co_comm", "c2e")])
+    with pytest.raises(ConfigError, match="not a shard of any C2E cell"):
+        report.build(copy, reps=100, eval_episodes=2,
+                     checkpoints=[os.path.join(out, "co_comm", "c2e_no_en_cl")])
+    for ckpts in ([shard], []):  # with the shard, then from the cached files alone
+        report.build(copy, reps=500, eval_episodes=2, checkpoints=ckpts)
+        md = open(os.path.join(copy, "report.md")).read()
+        assert "## Skipped" not in md, md[md.find("## Skipped"):][:400]
+        assert ("## Checkpoints from seed shards" in md) == bool(ckpts)
+        assert_links_resolve(copy, md)
+        d = os.path.join(copy, "report")
+        f5 = json.load(open(os.path.join(d, "figures.json")))["fig5_co_comm.png"]
+        assert png_size(os.path.join(d, "fig5_co_comm.png")) == (f5["width"], f5["height"])
+        with open(os.path.join(d, "c2e_co_comm.gif"), "rb") as f:
+            assert f.read(6) in (b"GIF89a", b"GIF87a")
+        ev = read_rows(os.path.join(d, "evaluation.csv"))
+        want = read_rows(os.path.join(out, "report", "evaluation.csv"))
+        assert [r["task"] for r in ev] == ["co_comm"] and ev[0]["seed"] == "0"
+        assert float(ev[0]["greedy"]) == pytest.approx(float(want[0]["greedy"]), rel=1e-5)
+    got = json.load(open(os.path.join(copy, "co_comm", "c2e", "fig5.json")))
+    ref = json.load(open(os.path.join(shard, "fig5.json")))
+    assert got["run"] == shard and got["episode"] == ref["episode"]
+    import numpy as np
+
+    np.testing.assert_allclose(got["q_state"], ref["q_state"], rtol=1e-5, atol=1e-6)
+
+
 def test_rerun_skips_finished_cells(baseline, capsys, monkeypatch):
     out = baseline[0]
     mtime = os.path.getmtime(os.path.join(out, "co_comm", "c2e", "metrics.csv"))
