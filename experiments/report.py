@@ -823,6 +823,7 @@ def build(out: str, gif: bool = True, fig5: bool = True, reps: int = stats.REPS,
     # ---- Fig. 5 and GIFs of the C2E cells
     tasks_all = list(dict.fromkeys(c.task for c in cells.values()))
     evals, skipped = [], []
+    borrowed: dict[str, str] = {}  # cell key -> the shard its Fig. 5 / GIF came from
     for task in tasks_all:
         c = _pick_c2e(cells, task)
         if c is None:
@@ -835,6 +836,8 @@ def build(out: str, gif: bool = True, fig5: bool = True, reps: int = stats.REPS,
                 skipped.append(f"{tl}: no Fig. 5 diagnostics of {c.key} "
                                f"({_relative_to(out, diag['skipped'])})")
             else:
+                if os.path.abspath(diag["run"]) != os.path.abspath(c.dir):
+                    borrowed[c.key] = diag["run"]
                 name = f"fig5_{task}.png"
                 plot_fig5(os.path.join(rep, name), diag, c,
                           f"{tl}: ensemble diagnostics of C2E-MARL (Fig. 5)", figures, reps,
@@ -856,6 +859,8 @@ def build(out: str, gif: bool = True, fig5: bool = True, reps: int = stats.REPS,
                 run_cfg = outputs.read_json(os.path.join(src or c.dir, "config.json")) or {}
                 res["seed"] = int(run_cfg.get("train", {}).get("seed", 0))  # of run 0
                 outputs.write_json(os.path.join(c.dir, "evaluation.json"), res)
+            if os.path.abspath(res["run"]) != os.path.abspath(c.dir):
+                borrowed.setdefault(c.key, res["run"])
             evals.append({"task": task, "cell": c.key, "episode": res["episode"],
                           "run": _relative_to(out, res["run"]), "seed": res.get("seed", 0),
                           "greedy": res["greedy_reward_per_step"],
@@ -870,12 +875,12 @@ def build(out: str, gif: bool = True, fig5: bool = True, reps: int = stats.REPS,
                f"Reward per step over {eval_episodes} episodes per mode (run 0 of the run "
                "directory `run`, whose seed is `seed`).", "",
                *_md_plain(evals, ecols)]
-    if sources:
+    if borrowed:
         md += ["", "## Checkpoints from seed shards", "",
                "These cells have no checkpoint of their own (merged from seed shards); Fig. 5 "
-               "(a, b) and the GIF come from run 0 of the shard named, given with "
+               "(a, b) and the GIF come from run 0 of the shard named, given once with "
                "`checkpoints=` and cached in the cell (`fig5.json`, `evaluation.json`):", "",
-               *(f"- {k}: `{v}`" for k, v in sources.items())]
+               *(f"- {k}: `{_relative_to(out, v)}`" for k, v in borrowed.items())]
     if skipped:
         md += ["", "## Skipped", "", *(f"- {x}" for x in skipped)]
     # ---- against the paper

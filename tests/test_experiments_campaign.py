@@ -127,6 +127,7 @@ def test_smoke_campaign_tables_and_figures(baseline):
         figs)
     md = open(os.path.join(out, "report.md")).read()
     assert_links_resolve(out, md)
+    assert "## Checkpoints from seed shards" not in md  # the cell's own checkpoint
     for name, f in figs.items():
         assert png_size(os.path.join(d, name)) == (f["width"], f["height"]), name
         assert f"report/{name}" in md and f"({f['width']} x {f['height']} px)" in md
@@ -195,7 +196,7 @@ def test_report_takes_fig5_and_gif_from_a_shard_with_checkpoints(baseline, tmp_p
         report.build(copy, reps=500, eval_episodes=2, checkpoints=ckpts)
         md = open(os.path.join(copy, "report.md")).read()
         assert "## Skipped" not in md, md[md.find("## Skipped"):][:400]
-        assert ("## Checkpoints from seed shards" in md) == bool(ckpts)
+        assert "## Checkpoints from seed shards\n\n" in md and f"`{shard}`" in md
         assert_links_resolve(copy, md)
         d = os.path.join(copy, "report")
         f5 = json.load(open(os.path.join(d, "figures.json")))["fig5_co_comm.png"]
