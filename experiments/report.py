@@ -593,7 +593,7 @@ def fig5_for_cell(run_dir: str, source: str = "", **kw) -> dict:
     computed from the checkpoint of `source` (a stand-in shard, `stand_ins`) or else of
     `run_dir`; {"skipped": reason} for cells without an attention ensemble or a checkpoint."""
     cached = _cached(run_dir, "fig5.json")
-    if cached:
+    if cached and cached.get("eval_seed", 0) == kw.get("seed", 0):
         return cached
     from c2e_jax.train.checkpoint import CheckpointError
 
@@ -601,6 +601,7 @@ def fig5_for_cell(run_dir: str, source: str = "", **kw) -> dict:
         res = ensemble_diagnostics(source or run_dir, **kw)
     except (ValueError, ConfigError, CheckpointError) as e:
         return {"skipped": str(e)}
+    res["eval_seed"] = kw.get("seed", 0)
     outputs.write_json(os.path.join(run_dir, "fig5.json"), res)
     return res
 
@@ -849,7 +850,8 @@ def build(out: str, gif: bool = True, fig5: bool = True, reps: int = stats.REPS,
 
             g = os.path.join(rep, f"c2e_{task}.gif")
             res = _cached(c.dir, "evaluation.json")
-            if not (res and res.get("episodes") == eval_episodes and os.path.isfile(g)):
+            if not (res and res.get("episodes") == eval_episodes and os.path.isfile(g)
+                    and res.get("eval_seed") == seed):
                 try:
                     res = evaluate(src or c.dir, episodes=eval_episodes, seed=seed, gif=g)
                 except (CheckpointError, ConfigError) as e:  # copied without checkpoints/
@@ -857,12 +859,13 @@ def build(out: str, gif: bool = True, fig5: bool = True, reps: int = stats.REPS,
                                    f"({_relative_to(out, str(e))})")
                     continue
                 run_cfg = outputs.read_json(os.path.join(src or c.dir, "config.json")) or {}
-                res["seed"] = int(run_cfg.get("train", {}).get("seed", 0))  # of run 0
+                res["train_seed"] = int(run_cfg.get("train", {}).get("seed", 0))  # of run 0
+                res["eval_seed"] = seed
                 outputs.write_json(os.path.join(c.dir, "evaluation.json"), res)
             if os.path.abspath(res["run"]) != os.path.abspath(c.dir):
                 borrowed.setdefault(c.key, res["run"])
             evals.append({"task": task, "cell": c.key, "episode": res["episode"],
-                          "run": _relative_to(out, res["run"]), "seed": res.get("seed", 0),
+                          "run": _relative_to(out, res["run"]), "seed": res["train_seed"],
                           "greedy": res["greedy_reward_per_step"],
                           "stochastic": res["stochastic_reward_per_step"],
                           "gif": f"report/c2e_{task}.gif"})
