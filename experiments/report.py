@@ -574,11 +574,6 @@ def _relative_to(out: str, msg: str) -> str:
     return msg.replace(os.path.abspath(out), "DIR")
 
 
-def _has_checkpoint(run_dir: str) -> bool:
-    d = os.path.join(run_dir, "checkpoints")
-    return os.path.isdir(d) and any(x.isdigit() for x in os.listdir(d))
-
-
 def _cached(cell_dir: str, name: str) -> dict | None:
     """``cell_dir/name`` when it was computed at the cell's final episode, else None."""
     summ = outputs.read_json(os.path.join(cell_dir, "summary.json"))
@@ -611,12 +606,14 @@ def stand_ins(cells: dict[str, CellData], checkpoints: list[str]) -> dict[str, s
     `checkpoints` that is one of the cell's shards (same env, algo and learner config, its
     seeds among the cell's, as many episodes done). ConfigError (one line) for an entry that
     has no checkpoint or matches no such cell."""
+    from c2e_jax.train.checkpoint import steps
+
     found: dict[str, str] = {}
     picked = (_pick_c2e(cells, t) for t in dict.fromkeys(c.task for c in cells.values()))
     targets = [c for c in picked if c is not None and c.status == "done"
-               and not _has_checkpoint(c.dir)]
+               and not steps(c.dir)]
     for d in checkpoints:
-        if not _has_checkpoint(d):
+        if not steps(d):
             raise ConfigError(f"checkpoints: {d!r} has no checkpoints/ (accepted: run "
                               "directories written by c2e_jax.train with ckpt_every > 0)")
         cfg = outputs.read_json(os.path.join(d, "config.json")) or {}
