@@ -574,11 +574,13 @@ def _relative_to(out: str, msg: str) -> str:
     return msg.replace(os.path.abspath(out), "DIR")
 
 
-def _cached(cell_dir: str, name: str) -> dict | None:
-    """``cell_dir/name`` when it was computed at the cell's final episode, else None."""
+def _cached(cell_dir: str, name: str, eval_seed: int) -> dict | None:
+    """``cell_dir/name`` when it was computed at the cell's final episode with the
+    evaluation seed `eval_seed`, else None."""
     summ = outputs.read_json(os.path.join(cell_dir, "summary.json"))
     cached = outputs.read_json(os.path.join(cell_dir, name))
-    if cached and summ and cached.get("episode") == summ.get("episodes_done"):
+    if (cached and summ and cached.get("episode") == summ.get("episodes_done")
+            and cached.get("eval_seed") == eval_seed):
         return cached
     return None
 
@@ -587,8 +589,8 @@ def fig5_for_cell(run_dir: str, source: str = "", **kw) -> dict:
     """``run_dir/fig5.json``: cached diagnostics (recomputed when the run has moved on),
     computed from the checkpoint of `source` (a stand-in shard, `stand_ins`) or else of
     `run_dir`; {"skipped": reason} for cells without an attention ensemble or a checkpoint."""
-    cached = _cached(run_dir, "fig5.json")
-    if cached and cached.get("eval_seed", 0) == kw.get("seed", 0):
+    cached = _cached(run_dir, "fig5.json", kw.get("seed", 0))
+    if cached:
         return cached
     from c2e_jax.train.checkpoint import CheckpointError
 
@@ -846,9 +848,8 @@ def build(out: str, gif: bool = True, fig5: bool = True, reps: int = stats.REPS,
             from c2e_jax.train.checkpoint import CheckpointError
 
             g = os.path.join(rep, f"c2e_{task}.gif")
-            res = _cached(c.dir, "evaluation.json")
-            if not (res and res.get("episodes") == eval_episodes and os.path.isfile(g)
-                    and res.get("eval_seed") == seed):
+            res = _cached(c.dir, "evaluation.json", seed)
+            if not (res and res.get("episodes") == eval_episodes and os.path.isfile(g)):
                 try:
                     res = evaluate(src or c.dir, episodes=eval_episodes, seed=seed, gif=g)
                 except (CheckpointError, ConfigError) as e:  # copied without checkpoints/
