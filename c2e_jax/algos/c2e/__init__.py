@@ -32,7 +32,8 @@ def _algos() -> dict:
         "c2e_paper_literal", LEARNER, VARIANTS["paper_literal"],
         "C2E-MARL as Algorithm 1 is written: one update per environment step (lines 5-10), "
         "K actor and target steps per update (13-18), target policy in y (12), momentum "
-        "key encoder psi_bar (1), Bernoulli masks (14)",
+        "key encoder psi_bar (1), Bernoulli masks (14); on Co-Comm it leads for 1,500 "
+        "episodes, then its critics diverge (docs/results/reproduction.md 1m)",
         train_overrides={"steps_per_update": 1, "num_updates": 1})
     algos["c2e_paper_text"] = Algo(
         "c2e_paper_text", LEARNER, VARIANTS["paper_text"],
