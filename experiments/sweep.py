@@ -172,40 +172,65 @@ def report(out: str, algos: list[str], env: str, at=DEFAULT_AT,
     ``seeds``: only these seeds of every run (all the statistics, r_avg included, are then
     recomputed from metrics.csv over them, with `outputs.summarize`); None: each run's own
     seeds. ``metrics``: learner columns of metrics.csv (e.g. ``critic_loss``) to add, each
-    as `final_means` over the rows of r_avg (column ``final.<name>``). Point 0 of each run
-    (a sweep's first point)."""
+    as `final_means` over the rows of r_avg (column ``final.<name>``). A run with several
+    sweep points (``sweep.*``) gives one row per point, labelled ``<name>[field=value]``
+    (`point_label`); its wall s is the whole program's."""
     table, groups = [], {}
-    for algo, d in _entries(out, algos, refs):
+    for run_label, d in _entries(out, algos, refs):
         s = json.load(open(os.path.join(d, "summary.json")))
-        rows = [r for r in outputs.read_csv(os.path.join(d, "metrics.csv")) if r["point"] == 0]
-        have = sorted({r["seed"] for r in rows})
-        if seeds is not None:
-            lack = [sd for sd in seeds if sd not in have]
-            if lack:
-                raise ConfigError(f"seeds: {d} has no seed {lack[0]} (accepted: seeds every "
-                                  f"run has; this one has {have})")
-        run_seeds = have if seeds is None else sorted(seeds)
-        a = outputs.summarize(rows, run_seeds, [{}])["points"][0]["across_seeds"]
-        groups[algo] = [outputs.curve(rows, sd, 0) for sd in run_seeds]
-        seed_rows = {sd: sorted((r for r in rows if r["seed"] == sd), key=lambda r: r["episode"])
-                     for sd in run_seeds}
-        walls = [np.array([r.get("wall_s", math.nan) for r in sel], np.float64)
-                 for sel in seed_rows.values()]
-        seed_curves = [(ep, rw, wl) for (ep, rw), wl in zip(groups[algo], walls, strict=True)]
-        cs = curve_stats(seed_curves, at, thresholds, window)
-        row = {"algo": algo, "r_avg": a["r_avg"], "r_std": a["r_std"],
-               "r_std_within": a["r_std_within"], "ep_converged": a["ep_converged"],
-               "seeds": a["n_seeds"], "episodes": s["episodes_done"],
-               "wall_s": round(s["wall_s"], 1), "auc": cs["auc"][0], "auc_std": cs["auc"][1]}
-        for e in at:
-            m, sd_ = cs["r_at"].get(e, (math.nan, math.nan))
-            row[f"r_at_{e}"], row[f"r_at_{e}_std"] = m, sd_
-        for thr in thresholds:
-            row[f"ep_to_{thr:g}"] = cs["ep_to"][thr]
-            row[f"wall_s_to_{thr:g}"] = cs["wall_to"][thr]
-        for name, v in final_means(seed_rows, metrics).items():
-            row[f"final.{name}"] = v
-        table.append(row)
+        all_rows = outputs.read_csv(os.path.join(d, "metrics.csv"))
+        points = [p.get("sweep", {}) for p in s.get("points", [{}])] or [{}]
+        for p, point in enumerate(points):
+            algo = run_label if len(points) == 1 else point_label(run_label, point)
+            rows = [dict(r, point=0) for r in all_rows if r["point"] == p]
+            table.append(_report_row(algo, d, s, rows, seeds, at, thresholds, window,
+                                     metrics, groups))
+    _write_report(out, env, table, groups, at, thresholds, window, refs, seeds, metrics)
+    return {"table": table}
+
+
+def point_label(name: str, point: dict) -> str:
+    """``c2e_tau[tau=0.99]``: a run's name with one sweep point's values (``sweep.*``)."""
+    vals = ",".join(f"{k}={v:g}" if isinstance(v, (int, float)) else f"{k}={v}"
+                    for k, v in point.items())
+    return f"{name}[{vals}]"
+
+
+def _report_row(algo, d, s, rows, seeds, at, thresholds, window, metrics, groups) -> dict:
+    """One row of the table (and its curves into ``groups``) from one point's ``rows`` of
+    run directory ``d`` (``s``: its summary.json), relabelled as point 0."""
+    have = sorted({r["seed"] for r in rows})
+    if seeds is not None:
+        lack = [sd for sd in seeds if sd not in have]
+        if lack:
+            raise ConfigError(f"seeds: {d} has no seed {lack[0]} (accepted: seeds every "
+                              f"run has; this one has {have})")
+    run_seeds = have if seeds is None else sorted(seeds)
+    a = outputs.summarize(rows, run_seeds, [{}])["points"][0]["across_seeds"]
+    groups[algo] = [outputs.curve(rows, sd, 0) for sd in run_seeds]
+    seed_rows = {sd: sorted((r for r in rows if r["seed"] == sd), key=lambda r: r["episode"])
+                 for sd in run_seeds}
+    walls = [np.array([r.get("wall_s", math.nan) for r in sel], np.float64)
+             for sel in seed_rows.values()]
+    seed_curves = [(ep, rw, wl) for (ep, rw), wl in zip(groups[algo], walls, strict=True)]
+    cs = curve_stats(seed_curves, at, thresholds, window)
+    row = {"algo": algo, "r_avg": a["r_avg"], "r_std": a["r_std"],
+           "r_std_within": a["r_std_within"], "ep_converged": a["ep_converged"],
+           "seeds": a["n_seeds"], "episodes": s["episodes_done"],
+           "wall_s": round(s["wall_s"], 1), "auc": cs["auc"][0], "auc_std": cs["auc"][1]}
+    for e in at:
+        m, sd_ = cs["r_at"].get(e, (math.nan, math.nan))
+        row[f"r_at_{e}"], row[f"r_at_{e}_std"] = m, sd_
+    for thr in thresholds:
+        row[f"ep_to_{thr:g}"] = cs["ep_to"][thr]
+        row[f"wall_s_to_{thr:g}"] = cs["wall_to"][thr]
+    for name, v in final_means(seed_rows, metrics).items():
+        row[f"final.{name}"] = v
+    return row
+
+
+def _write_report(out, env, table, groups, at, thresholds, window, refs, seeds, metrics):
+    """table.csv, table.md and curves.png in ``out`` (and the table on stdout)."""
     cols = list(table[0])
     with open(os.path.join(out, "table.csv"), "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=cols)
@@ -248,7 +273,6 @@ def report(out: str, algos: list[str], env: str, at=DEFAULT_AT,
     outputs.plot_curves(os.path.join(out, "curves.png"), groups,
                         title=f"{env}: per-step reward, mean ± std over seeds")
     print("\n".join(lines))
-    return {"table": table}
 
 
 def _floats(a: str) -> tuple[float, ...]:

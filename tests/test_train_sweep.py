@@ -121,3 +121,26 @@ def test_report_metrics_columns_over_the_final_tenth(tmp_path):
     assert "critic_loss (final 10%)" in (tmp_path / "new" / "table.md").read_text()
     with pytest.raises(ConfigError, match="metrics: 'td_loss' is not a column .*critic_loss"):
         sweep.report_only([f"report={tmp_path / 'new'}", "metrics=[td_loss]"])
+
+
+def test_report_gives_one_row_per_sweep_point(tmp_path):
+    """A run with two sweep points (``sweep.tau=[0.99,0.975]``) gives one row per point,
+    labelled with the point's values, each with the statistics of that point's rows only
+    (point 1 is 0.3 higher here), and a curve each in the plot."""
+    d = tmp_path / "new" / "c2e_tau"
+    fake_run(d, 0.0)
+    rows = outputs.read_csv(d / "metrics.csv")
+    rows += [dict(r, point=1, reward_per_step=r["reward_per_step"] + 0.3) for r in rows]
+    outputs.write_csv(str(d / "metrics.csv"), rows, ["seed", "point", "episode",
+                                                     "reward_per_step"])
+    points = [{"tau": 0.99}, {"tau": 0.975}]
+    summ = outputs.summarize(rows, [0, 1, 2], points)
+    summ.update({"episodes_done": 240, "wall_s": 1.0, "interrupted": False})
+    outputs.write_json(str(d / "summary.json"), summ)
+    res = sweep.report_only([f"report={tmp_path / 'new'}"])
+    assert [r["algo"] for r in res["table"]] == ["c2e_tau[tau=0.99]", "c2e_tau[tau=0.975]"]
+    for row, p in zip(res["table"], summ["points"], strict=True):
+        np.testing.assert_allclose(row["r_avg"], p["across_seeds"]["r_avg"], rtol=1e-9)
+    np.testing.assert_allclose(res["table"][1]["r_avg"] - res["table"][0]["r_avg"], 0.3,
+                               rtol=1e-6)
+    assert "| c2e_tau[tau=0.975] |" in (tmp_path / "new" / "table.md").read_text()
