@@ -174,30 +174,24 @@ def report(out: str, algos: list[str], env: str, at=DEFAULT_AT,
     seeds. ``metrics``: learner columns of metrics.csv (e.g. ``critic_loss``) to add, each
     as `final_means` over the rows of r_avg (column ``final.<name>``). A run with several
     sweep points (``sweep.*``) gives one row per point, labelled ``<name>[field=value]``
-    (`point_label`); its wall s is the whole program's."""
+    (`outputs.point_label`); its wall s is the whole program's."""
     table, groups = [], {}
     for run_label, d in _entries(out, algos, refs):
         s = json.load(open(os.path.join(d, "summary.json")))
         all_rows = outputs.read_csv(os.path.join(d, "metrics.csv"))
         points = [p.get("sweep", {}) for p in s.get("points", [{}])] or [{}]
         for p, point in enumerate(points):
-            algo = run_label if len(points) == 1 else point_label(run_label, point)
+            algo = run_label if len(points) == 1 else outputs.point_label(run_label, point)
             rows = [dict(r, point=0) for r in all_rows if r["point"] == p]
-            table.append(_report_row(algo, d, s, rows, seeds, at, thresholds, window,
-                                     metrics, groups))
+            row, groups[algo] = _report_row(algo, d, s, rows, seeds, at, thresholds, window,
+                                            metrics)
+            table.append(row)
     _write_report(out, env, table, groups, at, thresholds, window, refs, seeds, metrics)
     return {"table": table}
 
 
-def point_label(name: str, point: dict) -> str:
-    """``c2e_tau[tau=0.99]``: a run's name with one sweep point's values (``sweep.*``)."""
-    vals = ",".join(f"{k}={v:g}" if isinstance(v, (int, float)) else f"{k}={v}"
-                    for k, v in point.items())
-    return f"{name}[{vals}]"
-
-
-def _report_row(algo, d, s, rows, seeds, at, thresholds, window, metrics, groups) -> dict:
-    """One row of the table (and its curves into ``groups``) from one point's ``rows`` of
+def _report_row(algo, d, s, rows, seeds, at, thresholds, window, metrics) -> tuple:
+    """(row of the table, per-seed (episode, reward) curves) from one point's ``rows`` of
     run directory ``d`` (``s``: its summary.json), relabelled as point 0."""
     have = sorted({r["seed"] for r in rows})
     if seeds is not None:
@@ -207,12 +201,12 @@ def _report_row(algo, d, s, rows, seeds, at, thresholds, window, metrics, groups
                               f"run has; this one has {have})")
     run_seeds = have if seeds is None else sorted(seeds)
     a = outputs.summarize(rows, run_seeds, [{}])["points"][0]["across_seeds"]
-    groups[algo] = [outputs.curve(rows, sd, 0) for sd in run_seeds]
+    curves = [outputs.curve(rows, sd, 0) for sd in run_seeds]
     seed_rows = {sd: sorted((r for r in rows if r["seed"] == sd), key=lambda r: r["episode"])
                  for sd in run_seeds}
     walls = [np.array([r.get("wall_s", math.nan) for r in sel], np.float64)
              for sel in seed_rows.values()]
-    seed_curves = [(ep, rw, wl) for (ep, rw), wl in zip(groups[algo], walls, strict=True)]
+    seed_curves = [(ep, rw, wl) for (ep, rw), wl in zip(curves, walls, strict=True)]
     cs = curve_stats(seed_curves, at, thresholds, window)
     row = {"algo": algo, "r_avg": a["r_avg"], "r_std": a["r_std"],
            "r_std_within": a["r_std_within"], "ep_converged": a["ep_converged"],
@@ -226,7 +220,7 @@ def _report_row(algo, d, s, rows, seeds, at, thresholds, window, metrics, groups
         row[f"wall_s_to_{thr:g}"] = cs["wall_to"][thr]
     for name, v in final_means(seed_rows, metrics).items():
         row[f"final.{name}"] = v
-    return row
+    return row, curves
 
 
 def _write_report(out, env, table, groups, at, thresholds, window, refs, seeds, metrics):

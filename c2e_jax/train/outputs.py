@@ -188,11 +188,19 @@ def _json_default(o):
 def plot_run(path: str, rows: list[dict], seeds: list[int], points: list[dict], *,
              algo: str, env: str) -> None:
     """A run directory's curves.png: one curve per sweep point, mean +- std over seeds."""
-    groups = {}
-    for p, point in enumerate(points):
-        label = algo + ("" if not point else " " + ",".join(f"{k}={v}" for k, v in point.items()))
-        groups[label] = [curve(rows, s, p) for s in dict.fromkeys(seeds)]
+    groups = {point_label(algo, point): [curve(rows, s, p) for s in dict.fromkeys(seeds)]
+              for p, point in enumerate(points)}
     plot_curves(path, groups, title=f"{env}: reward per step, mean ± std over seeds")
+
+
+def point_label(name: str, point: dict) -> str:
+    """``c2e[tau=0.99]``: a run's name with one sweep point's values (``sweep.*``); the
+    name alone for the empty point of a run without a sweep."""
+    if not point:
+        return name
+    vals = ",".join(f"{k}={v:g}" if isinstance(v, int | float) else f"{k}={v}"
+                    for k, v in point.items())
+    return f"{name}[{vals}]"
 
 
 def smooth(y: np.ndarray, w: int) -> np.ndarray:
