@@ -11,12 +11,14 @@ wall time; the reward at given episodes, the area under the curve, episodes and 
 to reward thresholds: `curve_stats`) and ``OUT/curves.png`` (all variants, mean +- std over
 seeds). ``python -m experiments.sweep report=DIR [algos=[...]] [at=[1000,2000,3000]]
 [thresholds=[-0.45,-0.35,-0.3]] [window=300] [ref=[RUN_DIR,...]] [seeds=[0,1,2]]
-[metrics=[critic_loss,...]]`` only
+[metrics=[critic_loss,...]] [bins=300]`` only
 (re)writes the report of finished run directories ``DIR/<algo>/`` (also a campaign's
 ``CAMPAIGN/<task>/``); ``ref=`` adds finished runs from elsewhere as rows labelled
 ``<parent>/<name>``, and ``seeds=`` restricts every run to the same seeds (all statistics
 recomputed over them), for a comparison at matched seeds; ``metrics=[critic_loss,...]`` adds
-the mean of those metrics.csv columns over the final 10% of episodes (r_avg's rows).
+the mean of those metrics.csv columns over the final 10% of episodes (r_avg's rows);
+``bins=N`` also writes ``DIR/bins.md`` and ``DIR/bins.csv``: the reward and each ``metrics=``
+column per N-episode bin, mean +- std over seeds (`bin_means`).
 """
 
 from __future__ import annotations
@@ -80,6 +82,28 @@ def curve_stats(curves: list[tuple[np.ndarray, np.ndarray, np.ndarray]], at=DEFA
         j = int(hit[0]) + k - 1 if len(hit) else None
         out["ep_to"][thr] = None if j is None else int(eps[j])
         out["wall_to"][thr] = None if j is None else float(wall[:, j].mean())
+    return out
+
+
+def bin_means(seed_rows: dict[int, list[dict]], name: str, width: int) -> list[dict]:
+    """Per ``width``-episode bin (lo, hi] = (0, width], (width, 2 width], ...: the mean over
+    seeds of each seed's mean of metrics.csv column ``name`` over its rows with lo < episode
+    <= hi. Only complete bins (every seed reached hi) are given; NaN or absent values are
+    skipped, and a seed with none in a bin does not count there (NaN if no seed has any).
+    seed_rows: per seed, its rows (one sweep point). Returns [{lo, hi, mean, std, n_seeds}]."""
+    last = min(max(r["episode"] for r in sel) for sel in seed_rows.values())
+    out = []
+    for lo in range(0, int(last) - width + 1, width):
+        hi = lo + width
+        per_seed = []
+        for sel in seed_rows.values():
+            vals = [r.get(name) for r in sel if lo < r["episode"] <= hi]
+            vals = [float(v) for v in vals if isinstance(v, (int, float)) and not math.isnan(v)]
+            if vals:
+                per_seed.append(float(np.mean(vals)))
+        out.append({"lo": lo, "hi": hi, "n_seeds": len(per_seed),
+                    "mean": float(np.mean(per_seed)) if per_seed else math.nan,
+                    "std": float(np.std(per_seed)) if per_seed else math.nan})
     return out
 
 
@@ -166,7 +190,7 @@ def _entries(out: str, algos: list[str], refs=()) -> list[tuple[str, str]]:
 
 def report(out: str, algos: list[str], env: str, at=DEFAULT_AT,
            thresholds=DEFAULT_THRESHOLDS, window: int = DEFAULT_WINDOW, refs=(),
-           seeds=None, metrics=()) -> dict:
+           seeds=None, metrics=(), bins=None) -> dict:
     """Write OUT/table.md, table.csv and curves.png for the finished runs OUT/<algo>/ and
     the reference runs ``refs`` (other finished run directories, for a side-by-side table).
     ``seeds``: only these seeds of every run (all the statistics, r_avg included, are then
@@ -174,8 +198,9 @@ def report(out: str, algos: list[str], env: str, at=DEFAULT_AT,
     seeds. ``metrics``: learner columns of metrics.csv (e.g. ``critic_loss``) to add, each
     as `final_means` over the rows of r_avg (column ``final.<name>``). A run with several
     sweep points (``sweep.*``) gives one row per point, labelled ``<name>[field=value]``
-    (`outputs.point_label`); its wall s is the whole program's."""
-    table, groups = [], {}
+    (`outputs.point_label`); its wall s is the whole program's. ``bins``: an episode width;
+    also write OUT/bins.md and bins.csv (`bin_means` of the reward and of ``metrics``)."""
+    table, groups, binned = [], {}, []
     for run_label, d in _entries(out, algos, refs):
         s = json.load(open(os.path.join(d, "summary.json")))
         all_rows = outputs.read_csv(os.path.join(d, "metrics.csv"))
@@ -183,16 +208,23 @@ def report(out: str, algos: list[str], env: str, at=DEFAULT_AT,
         for p, point in enumerate(points):
             algo = run_label if len(points) == 1 else outputs.point_label(run_label, point)
             rows = [dict(r, point=0) for r in all_rows if r["point"] == p]
-            row, groups[algo] = _report_row(algo, d, s, rows, seeds, at, thresholds, window,
-                                            metrics)
+            row, groups[algo], seed_rows = _report_row(algo, d, s, rows, seeds, at, thresholds,
+                                                       window, metrics)
             table.append(row)
+            if bins:
+                binned += [{"algo": algo, "column": name, **b}
+                           for name in ("reward_per_step", *metrics)
+                           for b in bin_means(seed_rows, name, bins)]
     _write_report(out, env, table, groups, at, thresholds, window, refs, seeds, metrics)
-    return {"table": table}
+    if bins:
+        _write_bins(out, env, binned, bins, seeds)
+    return {"table": table, "bins": binned}
 
 
 def _report_row(algo, d, s, rows, seeds, at, thresholds, window, metrics) -> tuple:
-    """(row of the table, per-seed (episode, reward) curves) from one point's ``rows`` of
-    run directory ``d`` (``s``: its summary.json), relabelled as point 0."""
+    """(row of the table, per-seed (episode, reward) curves, {seed: rows in episode order})
+    from one point's ``rows`` of run directory ``d`` (``s``: its summary.json), relabelled
+    as point 0."""
     have = sorted({r["seed"] for r in rows})
     if seeds is not None:
         lack = [sd for sd in seeds if sd not in have]
@@ -220,7 +252,7 @@ def _report_row(algo, d, s, rows, seeds, at, thresholds, window, metrics) -> tup
         row[f"wall_s_to_{thr:g}"] = cs["wall_to"][thr]
     for name, v in final_means(seed_rows, metrics).items():
         row[f"final.{name}"] = v
-    return row, curves
+    return row, curves, seed_rows
 
 
 def _write_report(out, env, table, groups, at, thresholds, window, refs, seeds, metrics):
@@ -269,6 +301,34 @@ def _write_report(out, env, table, groups, at, thresholds, window, refs, seeds, 
     print("\n".join(lines))
 
 
+def _write_bins(out, env, binned, width, seeds):
+    """bins.csv (one line per row, column and bin) and bins.md (a table per column: a line
+    per row of the report, a cell per bin) in ``out``, from `bin_means`'s entries."""
+    with open(os.path.join(out, "bins.csv"), "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=["algo", "column", "lo", "hi", "mean", "std",
+                                          "n_seeds"])
+        w.writeheader()
+        w.writerows(binned)
+    lines = [f"# {env}: per-{width}-episode bins", "",
+             "Each cell: mean over seeds of each seed's mean over the rows with lo < episode "
+             "<= hi (`experiments.sweep.bin_means`); std: over seeds. Complete bins only."
+             + ("" if seeds is None else
+                f" Seeds {', '.join(map(str, sorted(seeds)))} of every run only.")]
+    for name in dict.fromkeys(b["column"] for b in binned):
+        sel = [b for b in binned if b["column"] == name]
+        edges = list(dict.fromkeys((b["lo"], b["hi"]) for b in sel))
+        lines += ["", f"## {name}", "",
+                  "| algo | " + " | ".join(f"{lo}-{hi}" for lo, hi in edges) + " |",
+                  "|---|" + "---|" * len(edges)]
+        for algo in dict.fromkeys(b["algo"] for b in sel):
+            cell = {(b["lo"], b["hi"]): b for b in sel if b["algo"] == algo}
+            lines.append(f"| {algo} | " + " | ".join(
+                f"{_fmt(cell[e]['mean'])} ± {_fmt(cell[e]['std'])}" if e in cell else "-"
+                for e in edges) + " |")
+    with open(os.path.join(out, "bins.md"), "w") as f:
+        f.write("\n".join(lines) + "\n")
+
+
 def _floats(a: str) -> tuple[float, ...]:
     key, val = a.split("=", 1)
     try:
@@ -284,11 +344,11 @@ def _paths(a: str) -> list[str]:
 
 def report_only(argv: list[str]) -> dict:
     """``report=DIR [algos=[...]] [ref=[RUN_DIR,...]] [seeds=[0,1,2]] [metrics=[...]]
-    [at=[...]] [thresholds=[...]] [window=N]``: the report of the finished run directories
+    [at=[...]] [thresholds=[...]] [window=N] [bins=N]``: the report of the finished run directories
     DIR/<algo>/ (default: every such directory), with reference runs from elsewhere as extra
     rows, with ``seeds=`` the same seeds of every run, with ``metrics=`` learner columns."""
     out, chosen, at, thr, window = "", None, DEFAULT_AT, DEFAULT_THRESHOLDS, DEFAULT_WINDOW
-    refs, seeds, metrics = [], None, []
+    refs, seeds, metrics, bins = [], None, [], None
     for a in argv:
         if a.startswith("report="):
             out = a.split("=", 1)[1]
@@ -313,10 +373,16 @@ def report_only(argv: list[str]) -> dict:
             window = int(w)
             if window < 1:
                 raise ConfigError(f"window: must be an int >= 1 episodes, got {w}")
+        elif a.startswith("bins="):
+            vals = _floats(a)
+            if len(vals) != 1 or vals[0] != int(vals[0]) or vals[0] < 1:
+                raise ConfigError(f"bins: must be one int >= 1 (episodes per bin), got "
+                                  f"{a.split('=', 1)[1]!r}")
+            bins = int(vals[0])
         else:
             raise ConfigError(f"{a.split('=')[0]}: not accepted with report= (accepted: "
                               "report=, algos=, ref=, seeds=, metrics=, at=, thresholds=, "
-                              "window=)")
+                              "window=, bins=)")
     if not os.path.isdir(out):
         raise ConfigError(f"report: {out!r} is not a directory")
     found = sorted(x for x in os.listdir(out)
@@ -339,7 +405,7 @@ def report_only(argv: list[str]) -> dict:
         if unknown:
             raise ConfigError(f"metrics: {unknown[0]!r} is not a column of {d}/metrics.csv "
                               f"(accepted: {', '.join(c for c in cols if c not in _ID_COLS)})")
-    return report(out, chosen, env, at, thr, window, refs, seeds, metrics)
+    return report(out, chosen, env, at, thr, window, refs, seeds, metrics, bins)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -144,3 +144,33 @@ def test_report_gives_one_row_per_sweep_point(tmp_path):
     np.testing.assert_allclose(res["table"][1]["r_avg"] - res["table"][0]["r_avg"], 0.3,
                                rtol=1e-6)
     assert "| c2e_tau[tau=0.975] |" in (tmp_path / "new" / "table.md").read_text()
+
+
+def test_report_bins_per_episode_width(tmp_path):
+    """``bins=60`` writes the reward (and each ``metrics=`` column) per 60-episode bin, mean
+    ± std over seeds of each seed's mean over the rows in (lo, hi]; rows are every 12
+    episodes, so the bin (60, 120] holds rows 6-10 (0-based i = 5..9), whose reward is
+    -2 + 0.05 i + 0.01 seed; only the 4 complete bins of the 240 episodes are given."""
+    d = tmp_path / "new" / "c2e"
+    fake_run(d, 0.0)
+    rows = outputs.read_csv(d / "metrics.csv")
+    for r in rows:
+        r["critic_loss"] = float(r["episode"]) if r["seed"] != 2 else float("nan")
+    outputs.write_csv(str(d / "metrics.csv"), rows,
+                      ["seed", "point", "episode", "reward_per_step", "critic_loss"])
+    res = sweep.report_only([f"report={tmp_path / 'new'}", "bins=60",
+                             "metrics=[critic_loss]"])
+    rew = [b for b in res["bins"] if b["column"] == "reward_per_step"]
+    assert [(b["lo"], b["hi"]) for b in rew] == [(0, 60), (60, 120), (120, 180), (180, 240)]
+    np.testing.assert_allclose(rew[1]["mean"], -2.0 + 0.05 * 7 + 0.01, rtol=1e-6)
+    np.testing.assert_allclose(rew[1]["std"], np.std([0.0, 0.01, 0.02]), atol=1e-9)
+    loss = [b for b in res["bins"] if b["column"] == "critic_loss"]
+    np.testing.assert_allclose([b["mean"] for b in loss], [36.0, 96.0, 156.0, 216.0])
+    assert all(b["n_seeds"] == 2 for b in loss)          # seed 2's NaNs are skipped
+    md = (tmp_path / "new" / "bins.md").read_text()
+    assert "## critic_loss" in md and "| algo | 0-60 | 60-120 | 120-180 | 180-240 |" in md
+    with open(tmp_path / "new" / "bins.csv") as f:
+        assert len(list(csv.DictReader(f))) == 8
+    for bad in ("bins=0", "bins=2.5", "bins=[60,120]"):
+        with pytest.raises(ConfigError, match="bins: must be one int >= 1"):
+            sweep.report_only([f"report={tmp_path / 'new'}", bad])
