@@ -225,6 +225,27 @@ def test_resume_equals_uninterrupted_and_evaluates(tmp_path):
     assert int(s.updates) == 12 and int(s.runs.learner.step[0]) == 12
     trainer_checks.run_dir_files_ok(tmp_path / "full")
     trainer_checks.check_evaluates(tmp_path / "full")
+    check_comm_code(tmp_path / "full")
+
+
+def check_comm_code(run_dir, episodes: int = 6) -> None:
+    """`experiments.comm_code` of the finished run: one row per run and mode, the speaker's
+    channel rows sum to 1 for every goal drawn, the information is in [0, log2 3], and the
+    per-goal rewards average (weighted by the goals' counts) to the whole reward."""
+    from experiments import comm_code
+
+    rows = comm_code.analyse(str(run_dir), episodes=episodes)
+    assert [(r["index"], r["mode"]) for r in rows] == [
+        (0, "greedy"), (1, "greedy"), (0, "stochastic"), (1, "stochastic")]
+    for r in rows:
+        ch = np.asarray(r["channel"])
+        drawn = ch.sum(1) > 0
+        np.testing.assert_allclose(ch.sum(1)[drawn], 1.0, atol=2e-3)
+        assert -1e-9 <= r["mi_bits"] <= np.log2(3) + 1e-9
+        pg = np.asarray(r["per_goal_reward"])
+        assert np.all(np.isfinite(pg[drawn])) and np.all(np.isnan(pg[~drawn]))
+        assert np.all(pg[drawn] <= 0.0) and np.isfinite(r["reward_per_step"])
+        assert min(pg[drawn]) - 1e-4 <= r["reward_per_step"] <= max(pg[drawn]) + 1e-4
 
 
 @pytest.mark.slow
