@@ -27,17 +27,9 @@ FIELDS = {
 
 
 def _parse(argv: list[str]) -> dict:
-    from c2e_jax.train.cli import ConfigError, _suggest, parse_value
+    from c2e_jax.train.cli import ConfigError, parse_fields
 
-    out = {k: v[1] for k, v in FIELDS.items()}
-    for a in argv:
-        if "=" not in a:
-            raise ConfigError(f"argument {a!r}: expected key=value")
-        k, v = a.split("=", 1)
-        if k not in FIELDS:
-            raise ConfigError(f"unknown key {k!r}{_suggest(k, FIELDS)}; accepted: "
-                              + ", ".join(FIELDS))
-        out[k] = parse_value(k, v, FIELDS[k][0])
+    out = parse_fields(argv, FIELDS)
     if not out["run"]:
         raise ConfigError("run: required (run=DIR of a training run)")
     if out["episodes"] < 1:
@@ -122,13 +114,11 @@ def evaluate(run_dir: str, episodes: int = 12, index: int = 0, step: int = -1, s
 
 def main(argv: list[str] | None = None) -> int:
     from c2e_jax.train.checkpoint import CheckpointError
+    from c2e_jax.train.cli import wants_help
     from c2e_jax.train.config import ConfigError
 
     argv = sys.argv[1:] if argv is None else list(argv)
-    if any(a in ("-h", "--help", "help") for a in argv):
-        print("usage: python -m c2e_jax.evaluate run=DIR [key=value ...]")
-        for k, (_tp, d, h) in FIELDS.items():
-            print(f"  {k:<10} = {d!r:<8} {h}")
+    if wants_help(argv, "python -m c2e_jax.evaluate run=DIR [key=value ...]", FIELDS):
         return 0
     try:
         args = _parse(argv)

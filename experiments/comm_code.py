@@ -106,25 +106,14 @@ def analyse(run_dir: str, episodes: int = 300, step: int = -1, seed: int = 0) ->
 
 def main(argv: list[str] | None = None) -> int:
     from c2e_jax.train.checkpoint import CheckpointError
-    from c2e_jax.train.cli import _suggest, parse_value
+    from c2e_jax.train.cli import parse_fields, wants_help
     from c2e_jax.train.config import ConfigError
 
     argv = sys.argv[1:] if argv is None else list(argv)
-    if any(a in ("-h", "--help", "help") for a in argv):
-        print("usage: python -m experiments.comm_code run=DIR [key=value ...]")
-        for k, (_tp, d, h) in FIELDS.items():
-            print(f"  {k:<9} = {d!r:<6} {h}")
+    if wants_help(argv, "python -m experiments.comm_code run=DIR [key=value ...]", FIELDS):
         return 0
     try:
-        args = {k: v[1] for k, v in FIELDS.items()}
-        for a in argv:
-            if "=" not in a:
-                raise ConfigError(f"argument {a!r}: expected key=value")
-            k, v = a.split("=", 1)
-            if k not in FIELDS:
-                raise ConfigError(f"unknown key {k!r}{_suggest(k, FIELDS)}; accepted: "
-                                  + ", ".join(FIELDS))
-            args[k] = parse_value(k, v, FIELDS[k][0])
+        args = parse_fields(argv, FIELDS)
         if not args["run"]:
             raise ConfigError("run: required (run=DIR of a Co-Comm training run)")
         if args["episodes"] < 1:

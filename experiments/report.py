@@ -909,19 +909,11 @@ def build(out: str, gif: bool = True, fig5: bool = True, reps: int = stats.REPS,
 
 
 def _parse(argv: list[str]) -> tuple[str, dict]:
-    from c2e_jax.train.cli import _suggest, parse_value
+    from c2e_jax.train.cli import parse_fields
 
     if not argv or "=" in argv[0]:
         raise ConfigError("DIR: missing (the campaign's out= directory)")
-    opts = {k: v[1] for k, v in FIELDS.items()}
-    for a in argv[1:]:
-        if "=" not in a:
-            raise ConfigError(f"argument {a!r}: expected key=value")
-        k, v = a.split("=", 1)
-        if k not in FIELDS:
-            raise ConfigError(f"unknown key {k!r}{_suggest(k, FIELDS)}; accepted: "
-                              + ", ".join(FIELDS))
-        opts[k] = parse_value(k, v, FIELDS[k][0])
+    opts = parse_fields(argv[1:], FIELDS)
     if opts["reps"] < 10:
         raise ConfigError(f"reps={opts['reps']}: must be >= 10")
     if opts["eval_episodes"] < 1:

@@ -61,6 +61,8 @@ def test_per_goal_reward():
 
 
 def test_cli_bad_input(capsys, tmp_path, monkeypatch):
+    assert comm_code.main(["--help"]) == 0
+    assert "episodes   = 300" in capsys.readouterr().out
     assert comm_code.main(["runs=x"]) == 2
     assert "unknown key 'runs'" in capsys.readouterr().err
     assert comm_code.main([]) == 2

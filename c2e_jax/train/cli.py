@@ -145,6 +145,33 @@ def _suggest(key: str, options) -> str:
     return f" (did you mean {close[0]!r}?)" if close else ""
 
 
+def parse_fields(argv: list[str], fields: dict) -> dict:
+    """{key: value} of a small tool's `key=value` arguments (`c2e_jax.evaluate`,
+    `experiments.report`, `experiments.comm_code`): every key of ``fields`` ({key: (type,
+    default, help)}) at its default unless given; an unknown key or a value of the wrong type
+    is a ConfigError naming it and the accepted keys."""
+    out = {k: v[1] for k, v in fields.items()}
+    for a in argv:
+        if "=" not in a:
+            raise ConfigError(f"argument {a!r}: expected key=value")
+        k, v = a.split("=", 1)
+        if k not in fields:
+            raise ConfigError(f"unknown key {k!r}{_suggest(k, fields)}; accepted: "
+                              + ", ".join(fields))
+        out[k] = parse_value(k, v, fields[k][0])
+    return out
+
+
+def wants_help(argv: list[str], usage: str, fields: dict) -> bool:
+    """Print ``usage`` and one line per field (default, help) if ``argv`` asks for help."""
+    if not any(a in ("-h", "--help", "help") for a in argv):
+        return False
+    print(f"usage: {usage}")
+    for k, (_tp, d, h) in fields.items():
+        print(f"  {k:<10} = {d!r:<8} {h}")
+    return True
+
+
 def _split(argv: list[str]) -> dict[str, str]:
     kv: dict[str, str] = {}
     for a in argv:
