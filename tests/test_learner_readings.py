@@ -11,7 +11,8 @@ Unit level (one `update_step` on a tiny config, the same draws for both sides):
 * ``contrastive_key="momentum"``: the InfoNCE positives come from psi_bar, which follows the
   critic with keep factor key_tau.
 Trainer level: the presets ``c2e_paper_literal`` (one update per env step) and
-``c2e_paper_text`` run one chunk each; the single-knob presets ``c2e_cw1`` (InfoNCE
+``c2e_paper_text`` run one chunk each, and so does ``c2e_high_rate`` (mean target, 4x the
+update rate, 256-sample InfoNCE), which differs from ``c2e`` in those three fields only; the single-knob presets ``c2e_cw1`` (InfoNCE
 weight 1, the default before 2026-12-14), ``c2e_do01`` (dropout) and ``c2e_momentum_key``
 differ from ``c2e`` in their one field only, down to the traced hyperparameter leaf where the
 field is one; ``c2e_cw01`` (weight 0.1 explicitly) is ``c2e`` today.
@@ -171,6 +172,27 @@ def test_single_knob_presets_change_their_field_only(algo, field, old, new):
     if isinstance(new, float):                      # a traced (sweepable) leaf
         assert float(getattr(default_hparams(lc), field)) == pytest.approx(new)
     assert dataclasses.replace(cw, algo="c2e") == base  # same trainer settings
+
+
+def test_high_rate_preset_changes_the_target_the_rate_and_the_infonce_batch_only():
+    """``c2e_high_rate`` (reproduction.md 1t) is ``c2e`` with the mean target, a 256-sample
+    InfoNCE batch and 4 updates per 25 transitions; the command line still wins."""
+    base, hr = (parse_args([*TINY, f"algo={a}"]) for a in ("c2e", "c2e_high_rate"))
+    lb, lh = base.learner_config(), hr.learner_config()
+    diff = {f.name: (getattr(lb, f.name), getattr(lh, f.name)) for f in dataclasses.fields(lb)
+            if getattr(lb, f.name) != getattr(lh, f.name)}
+    assert diff == {"target_mode": ("random_min", "mean"), "contrastive_batch": (None, 256)}
+    assert (base.steps_per_update, hr.steps_per_update) == (100, 25)
+    assert dataclasses.replace(hr, algo="c2e", steps_per_update=100) == base
+    assert parse_args([*TINY, "algo=c2e_high_rate", "steps_per_update=12"]).steps_per_update == 12
+    # it compiles and runs: 4 updates at every 25th transition (E = 4 envs x 10 steps = 40 per
+    # iteration) once the buffer holds a batch of 64, so at t = 75 | 100 | 125, 150, where
+    # MAAC's schedule (c2e) updates at t = 100 only: cumulative [0, 0, 4, 4]
+    tr = make_train(hr)
+    _, logs = tr.run_chunk(tr.init(), hr.num_iterations)
+    upd = np.asarray(logs["updates"])
+    assert upd.tolist() == [0, 4, 8, 16]
+    assert np.isfinite(np.asarray(logs["metrics"])[1:]).all()
 
 
 def test_explicit_weight_preset_is_the_default_today():

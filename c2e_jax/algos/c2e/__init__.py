@@ -39,6 +39,13 @@ def _algos() -> dict:
         "c2e_paper_text", LEARNER, VARIANTS["paper_text"],
         "C2E-MARL as the text reads: a' ~ pi in y (Eq. 8), each member's batch resampled "
         "with replacement (Section 4.2), dropout 0.1 (Section 5.6); MAAC's schedule")
+    algos["c2e_high_rate"] = Algo(
+        "c2e_high_rate", LEARNER, VARIANTS["high_rate"],
+        "C2E-MARL at 4x MAAC's update rate (4 updates per 25 transitions) with the mean of "
+        "the K target critics (Table 3's w/ Average) and InfoNCE over 256 samples; on "
+        "Co-Comm ahead of its ablations at equal episodes, 5 seeds, inside the noise "
+        "(docs/results/reproduction.md 1t)",
+        train_overrides={"steps_per_update": 25})
     # single knobs of the "InfoNCE task too easy" question (reproduction.md sections 1d-1f)
     knobs = [
         ("c2e_cw1", "cw1", "C2E-MARL with the InfoNCE loss at weight 1 (Eq. 9 simply added; "

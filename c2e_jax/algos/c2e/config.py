@@ -56,6 +56,9 @@ VARIANTS: dict[str, dict] = {
     # single knobs of the "InfoNCE task too easy" question (reproduction.md sections 1d-1f)
     "do01": {"dropout": 0.1},
     "momentum_key": {"contrastive_key": "momentum"},
+    # 4x MAAC's update rate (a trainer preset) with Table 3's mean target and a 256-sample
+    # InfoNCE batch: the best reading at equal episodes on Co-Comm (reproduction.md 1t)
+    "high_rate": {"target_mode": "mean", "contrastive_batch": 256},
 }
 
 
