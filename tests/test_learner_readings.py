@@ -12,8 +12,9 @@ Unit level (one `update_step` on a tiny config, the same draws for both sides):
   critic with keep factor key_tau.
 Trainer level: the presets ``c2e_paper_literal`` (one update per env step) and
 ``c2e_paper_text`` run one chunk each, and so does ``c2e_high_rate`` (mean target, 4x the
-update rate, 256-sample InfoNCE), which differs from ``c2e`` in those three fields only; the single-knob presets ``c2e_cw1`` (InfoNCE
-weight 1, the default before 2026-12-14), ``c2e_do01`` (dropout) and ``c2e_momentum_key``
+update rate, 256-sample InfoNCE), which differs from ``c2e`` in those three fields only;
+the single-knob presets ``c2e_cw1`` (InfoNCE weight 1, the default before 2026-12-14),
+``c2e_do01`` (dropout) and ``c2e_momentum_key``
 differ from ``c2e`` in their one field only, down to the traced hyperparameter leaf where the
 field is one; ``c2e_cw01`` (weight 0.1 explicitly) is ``c2e`` today.
 """
