@@ -47,7 +47,6 @@ def run_main(argv, capsys):
     (["sweep.dropout=[0.1,1.5]"], ["sweep.dropout=1.5", "dropout"]),
     (["sweep.nonsense=[1]"], ["sweep.nonsense", "unknown sweep field"]),
     (["seeds"], ["expected key=value"]),
-    (["episodes=24"], ["buffer_capacity", "batch_size=1024"]),
     (["env=co_tc", "episodes=1e7", "buffer_capacity=1e9", "seeds=5"],
      ["buffer_capacity=1000000000", "GiB", "lower buffer_capacity or seeds"]),
 ])

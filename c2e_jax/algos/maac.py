@@ -17,6 +17,7 @@ OVERRIDES = {**VARIANTS["maac"], "tau": 0.999}
 
 ALGOS = {
     "maac": Algo("maac", LEARNER, OVERRIDES,
-                 "MAAC's own update: one attention critic, tau 0.999 (rate 0.001), no "
+                 "MAAC's own update: one attention critic, keep factor tau 0.999 (MAAC's rate "
+                 "0.001), no "
                  "dropout, entropy outside gamma (differs from c2e_no_en_cl in exactly these)"),
 }

@@ -196,7 +196,7 @@ def _algos() -> dict:
 
     return {"mad3pg": Algo("mad3pg", LEARNER, {},
                            "MAD3PG = MADDPG with a categorical (C51) critic: 51 atoms, support "
-                           "by task (spec §3.4), raw rewards")}
+                           "by task (docs/decisions.md), raw rewards")}
 
 
 ALGOS = _algos()

@@ -579,7 +579,7 @@ def _algos() -> dict:
 
     return {"maddpg": Algo("maddpg", LEARNER, {},
                            "MADDPG, discrete (MPT's Gumbel-softmax port), profile H: 2x128 MLPs, "
-                           "lr 1e-3, gamma 0.99, tau 0.995, standardised rewards")}
+                           "lr 1e-3, gamma 0.99, keep factor tau 0.995, standardised rewards")}
 
 
 ALGOS = _algos()

@@ -187,6 +187,10 @@ def _split(argv: list[str]) -> dict[str, str]:
     return kv
 
 
+# names a Polyak *rate* might go by; the configs have one meaning of tau, the keep factor
+RATE_NAMES = ("target_rate", "polyak_rate", "tau_rate", "soft_update_rate", "polyak",
+              "target_update_rate", "rate")
+
 TOP_FIELDS = {f.name: f for f in dataclasses.fields(TrainConfig) if not f.metadata.get("hidden")}
 RESUME_OVERRIDABLE = ("episodes", "progress", "log", "ckpt_every", "keep_checkpoints",
                       "max_memory_fraction", "resume_step", "devices", "distributed",
@@ -209,6 +213,11 @@ def _parse_learner_keys(kv: dict, entry: algos.Algo):
     algo_over: dict[str, Any] = {}
     sweep: dict[str, tuple] = {}
     for k, raw in kv.items():
+        if k.startswith(("algo.", "sweep.")) and k.split(".", 1)[1] in RATE_NAMES:
+            raise ConfigError(f"{k}: the target update is set by {k.split('.')[0]}.tau, a "
+                              "keep factor as in the paper (target <- tau target + (1 - tau) "
+                              "online); a Polyak rate r is tau=1-r (the paper's 0.995 is rate "
+                              "0.005, MAAC's rate 0.001 is tau=0.999)")
         if k.startswith("algo."):
             name = k[5:]
             for t in alias.get(name, (name,)):
@@ -327,13 +336,7 @@ def validate(cfg: TrainConfig) -> None:
         raise ConfigError(f"coordinator={cfg.coordinator!r}: expected HOST:PORT")
     if cfg.num_processes < 0 or cfg.process_id < -1:
         raise ConfigError("num_processes must be >= 0 (0 = auto) and process_id >= -1 (-1 = auto)")
-    lcfg = cfg.learner_config()
-    bs = int(lcfg.batch_size)
-    if cfg.capacity < bs:
-        raise ConfigError(
-            f"buffer_capacity: the effective capacity {cfg.capacity} (requested or capped at "
-            f"the run's {cfg.num_iterations * cfg.T * cfg.n_envs} transitions) is below "
-            f"algo.batch_size={bs}, so no update would ever run; raise episodes or capacity")
+    lcfg = cfg.learner_config()  # a run too short for one batch is allowed (driver.run_notes)
     for name, vals in cfg.sweep:
         for v in vals:
             try:
@@ -343,30 +346,125 @@ def validate(cfg: TrainConfig) -> None:
 
 
 # ------------------------------------------------------------------------------- help
-def help_text() -> str:
+EXAMPLES = (
+    ("env=co_comm episodes=120 out=runs/smoke", "a first run: about a minute on 2 cores"),
+    ("env=co_comm episodes=3000 seeds=5 out=runs/cc", "the Table 2 budget on Co-Comm"),
+    ("env=rover_tower algo=maddpg episodes=3000", "a baseline (any name below)"),
+    ("env=co_comm algo.ensemble_size=3 algo.lr=5e-4", "change a learner field"),
+    ("env=co_comm sweep.lr=[1e-3,5e-4] seeds=3", "a grid x seeds in one program"),
+    ("resume=runs/cc", "continue a stopped run exactly"),
+    ("resume=runs/cc episodes=6000", "extend a finished run"),
+    ("--help algo=qmix", "only the fields of that algorithm's learner"),
+)
+
+
+def _wrap(text: str, indent: int, width: int = 100) -> list[str]:
+    """``text`` wrapped at word boundaries into lines of ``width``, continuation lines
+    indented by ``indent`` (nothing is cut)."""
+    import textwrap
+
+    return textwrap.wrap(text, width=width, initial_indent="",
+                         subsequent_indent=" " * indent, break_on_hyphens=False) or [""]
+
+
+def _field_line(name: str, default, text: str) -> list[str]:
+    head = f"  {name:<28} = {default!r:<13} "
+    return _wrap(head + text, indent=len(head))
+
+
+def _families(learners: list) -> list[list]:
+    """Learners grouped into families: a learner joins the first one whose head shares at
+    least half of its fields (same name, default and help)."""
+    fams: list[list] = []
+    for lr in learners:
+        mine = set(learner_fields(lr.config_cls).items())
+        for fam in fams:
+            head = set(learner_fields(fam[0].config_cls).items())
+            if len(mine & head) * 2 >= len(mine):
+                fam.append(lr)
+                break
+        else:
+            fams.append([lr])
+    return fams
+
+
+def _learner_groups(only: algos.Learner | None):
+    """[(title, [(field, default, help)], sweepable)]: the fields of each learner; within a
+    family of learners the fields they all share are printed once, under all their names."""
+    reg = algos.registry()
+    learners = [only] if only is not None else list(algos.learners())
+    users = {lr.name: [n for n, e in reg.items() if e.learner is lr] for lr in learners}
+
+    def rows(items):
+        return [(f, d, h or _describe(tp)) for f, (tp, d, h) in items]
+
+    groups = []
+    for fam in _families(learners):
+        per = {lr.name: learner_fields(lr.config_cls) for lr in fam}
+        sweeps = {lr.name: ", ".join(lr.sweepable_fields) for lr in fam}
+        if len(fam) > 1:
+            first = per[fam[0].name]
+            shared = [f for f, v in first.items()
+                      if all(f in per[o.name] and per[o.name][f][1:] == v[1:] for o in fam)]
+            same_sweep = len(set(sweeps.values())) == 1
+            groups.append((f"Fields shared by the {', '.join(o.name for o in fam)} learners "
+                           f"(algo={', '.join(n for o in fam for n in users[o.name])})",
+                           rows((f, first[f]) for f in shared),
+                           sweeps[fam[0].name] if same_sweep else ""))
+            for o in fam:
+                for f in shared:
+                    per[o.name].pop(f)
+                if same_sweep:
+                    sweeps[o.name] = ""
+        for lr in fam:
+            alias = aliases(lr.config_cls)
+            note = "".join(f"; algo.{a} sets {' and '.join(ts)}" for a, ts in alias.items())
+            own = rows(per[lr.name].items())
+            if own or sweeps[lr.name]:
+                word = "Other fields" if len(fam) > 1 else "Fields"
+                groups.append((f"{word} of the {lr.name} learner (algo="
+                               f"{', '.join(users[lr.name])}{note})", own, sweeps[lr.name]))
+    return groups
+
+
+def help_text(algo: str | None = None) -> str:
+    """``--help`` (every learner) or ``--help algo=NAME`` (that algorithm's learner only):
+    examples first, then the trainer's fields, the algorithms, the learner fields."""
+    only = _entry(algo).learner if algo else None
     lines = ["usage: python -m c2e_jax.train [key=value ...]", "",
-             "Trainer fields (key=value):"]
+             *_wrap("Train one algorithm on one task, seeds (and sweep points) vmapped in "
+                    "one compiled program. Each run writes config.json, metrics.csv, "
+                    "summary.json, curves.png and checkpoints/ into out= (docs/training.md).",
+                    indent=0), "", "Examples:"]
+    for cmd, what in EXAMPLES:
+        lines.append(f"  python -m c2e_jax.train {cmd:<48} # {what}")
+    lines += ["", "Trainer fields (key=value):"]
     default = TrainConfig()
     for name, f in TOP_FIELDS.items():
-        lines.append(f"  {name:<30} = {getattr(default, name)!r:<14} {f.metadata['help']}")
-    lines += ["", "Algorithms (algo=NAME; each preset's overrides of its learner's defaults):"]
+        lines += _field_line(name, getattr(default, name), f.metadata["help"])
     reg = algos.registry()
-    for name, entry in reg.items():
-        over = json.dumps(dict(entry.overrides)) if entry.overrides else "{}"
-        train_over = (f" trainer: {json.dumps(dict(entry.train_overrides))}"
-                      if entry.train_overrides else "")
-        lines.append(f"  {name:<16} [{entry.learner.name}] {entry.help}  {over}{train_over}")
-    for learner in algos.learners():
-        users = ", ".join(n for n, e in reg.items() if e.learner is learner)
-        alias = aliases(learner.config_cls)
-        note = "".join(f"; algo.{a} sets {' and '.join(ts)}" for a, ts in alias.items())
-        lines += ["", f"Fields of the {learner.name} learner (algo={users}; "
-                  f"algo.<field>=value{note}):"]
-        for fname, (tp, dflt, h) in learner_fields(learner.config_cls).items():
-            lines.append(f"  {'algo.' + fname:<30} = {dflt!r:<14} {h or _describe(tp)}")
-        lines.append(f"  sweepable (sweep.<field>=[v1,v2,...], grid x seeds in one program): "
-                     f"{', '.join(learner.sweepable_fields)}")
-    lines += ["", f"Sweeps: {STRUCTURAL_HINT}.", "", "Tasks (env=):"]
+    shown = {n: e for n, e in reg.items() if only is None or e.learner is only}
+    lines += ["", "Algorithms (algo=NAME: a learner and its preset overrides):"]
+    for name, entry in shown.items():
+        over = dict(entry.overrides)
+        extra = (f" Preset: {json.dumps(over)}." if over else "") + (
+            f" Trainer: {json.dumps(dict(entry.train_overrides))}."
+            if entry.train_overrides else "")
+        head = f"  {name:<18} "
+        lines += _wrap(f"{head}[{entry.learner.name}] {entry.help}.{extra}", indent=len(head))
+    for title, rows, sweepable in _learner_groups(only):
+        lines += [""] + _wrap(title + ":", indent=2)
+        for f, d, h in rows:
+            lines += _field_line("algo." + f, d, h)
+        if sweepable:
+            head = "  sweep.<field>=[v1,v2,...] (vmapped x seeds in one program): "
+            lines += _wrap(head + sweepable, indent=4)
+    lines += ["", *_wrap(f"Sweeps: {STRUCTURAL_HINT}.", indent=0), "", "Tasks (env=):"]
     for name, t in TASKS.items():
-        lines.append(f"  {name:<12} {json.dumps(t)}")
+        lines.append(f"  {name:<12} episode_length {t['episode_length']}, preset episodes "
+                     f"{t['episodes']:,}, replay capacity {t['buffer_capacity']:,}")
+    if only is None:
+        lines += ["", *_wrap("Exit status: 0 done, 2 bad arguments or checkpoint, 3 a run "
+                             "went non-finite, 130 / 143 / 129 stopped by SIGINT / SIGTERM / "
+                             "SIGHUP with a checkpoint (resume=OUT continues).", indent=0)]
     return "\n".join(lines)

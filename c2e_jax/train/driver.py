@@ -7,8 +7,9 @@ checkpoints. Nothing inside a chunk returns to Python. At the end (or on Ctrl-C)
 
 Programmatic use: ``train(cfg)`` with a `TrainConfig` from `c2e_jax.train.cli.parse_args`.
 Exit codes of `main`: 0 done, 2 bad arguments / checkpoint, 3 a run went non-finite (NaN or
-inf; the last good checkpoint is kept), 130 interrupted (checkpoint written; continue with
-``resume=DIR``).
+inf; the last good checkpoint is kept); stopped by a signal at a chunk boundary with a
+checkpoint written (continue with ``resume=DIR``): 130 Ctrl-C (SIGINT), 143 SIGTERM
+(`timeout`, `kill`, a SLURM preemption or time limit with ``--signal``), 129 SIGHUP.
 """
 
 from __future__ import annotations
@@ -65,33 +66,50 @@ def _gib(b: float) -> str:
 
 # -------------------------------------------------------------------------- progress bar
 class Progress:
-    """A one-line progress bar on stderr: episodes, %, episodes/s, ETA, latest reward."""
+    """A one-line progress bar on stderr: episodes, %, episodes/s, ETA, latest reward.
 
-    def __init__(self, total: int, start: int, enabled: bool):
+    `start_line` prints the first line as the first chunk starts, with the ETA of the cost
+    model (`c2e_jax.train.cost`, marked ``~``); after each chunk the rate is the measured one
+    (the compilation is timed apart, so the first chunk already measures it)."""
+
+    def __init__(self, total: int, start: int, enabled: bool, estimate_s: float | None = None):
         self.total, self.start, self.enabled = total, start, enabled
         self.tty = sys.stderr.isatty()
-        self.t_first = None   # time when the first (compiling) chunk finished
-        self.ep_first = start
+        self.estimate_s = estimate_s  # cost-model seconds for the remaining episodes
+        self.t0 = None
+        self.ep0 = start
+
+    def _line(self, episode: int, rate: float, eta: float, reward: str, note: str,
+              measured: bool) -> None:
+        frac = episode / max(self.total, 1)
+        width = 24
+        bar = "#" * int(frac * width) + "." * (width - int(frac * width))
+        eta_s = time.strftime("%H:%M:%S", time.gmtime(eta)) if eta == eta else "--:--:--"
+        if eta == eta and eta >= 86400:
+            eta_s = f"{eta / 86400:.1f} days"
+        eta_s = eta_s if measured else f"~{eta_s} (estimate)"
+        rate_s = f"{rate:6.2f} ep/s" if rate == rate else "           "
+        line = (f"[{bar}] {episode:>7d}/{self.total} ep {100 * frac:5.1f}% {rate_s} "
+                f"ETA {eta_s}  {reward} {note}").rstrip()
+        end = "\r" if self.tty and episode < self.total else "\n"
+        print(line, end=end, file=sys.stderr, flush=True)
+
+    def start_line(self) -> None:
+        """The line printed as the first chunk starts (before any is measured)."""
+        self.t0 = time.time()
+        if self.enabled:
+            eta = self.estimate_s if self.estimate_s is not None else math.nan
+            self._line(self.start, math.nan, eta, "r/step    --", "", measured=False)
 
     def update(self, episode: int, reward: float, note: str = "") -> None:
         if not self.enabled:
             return
         now = time.time()
-        if self.t_first is None:
-            self.t_first, self.ep_first = now, episode
-            rate = math.nan
-        else:
-            rate = (episode - self.ep_first) / max(now - self.t_first, 1e-9)
-        frac = episode / max(self.total, 1)
-        width = 24
-        bar = "#" * int(frac * width) + "." * (width - int(frac * width))
-        eta = (self.total - episode) / rate if rate == rate and rate > 0 else math.nan
-        eta_s = time.strftime("%H:%M:%S", time.gmtime(eta)) if eta == eta else "--:--:--"
-        rate_s = f"{rate:6.1f} ep/s" if rate == rate else "  (compiled)"
-        line = (f"[{bar}] {episode:>7d}/{self.total} ep {100 * frac:5.1f}% {rate_s} "
-                f"ETA {eta_s}  r/step {reward:+.4f} {note}")
-        end = "\r" if self.tty and episode < self.total else "\n"
-        print(line, end=end, file=sys.stderr, flush=True)
+        if self.t0 is None:
+            self.t0 = now
+        rate = (episode - self.ep0) / max(now - self.t0, 1e-9)
+        eta = (self.total - episode) / rate if rate > 0 else math.nan
+        self._line(episode, rate, eta, f"r/step {reward:+.4f}", note, measured=True)
 
 
 # ------------------------------------------------------------------------------ driver
@@ -191,6 +209,119 @@ def _restore(cfg: TrainConfig, tr, fp: dict, env, learner):
     return jax.device_put(state, tr.shardings(state)), meta, step
 
 
+LONG_RUN_S = 3 * 3600  # from a terminal, longer runs need episodes= or yes=true
+
+
+def run_notes(cfg: TrainConfig, platform: str = "cpu") -> list[str]:
+    """What a user should know before the run compiles: episodes rounded up to a multiple
+    of ``n_envs``, a run too short to fill one batch (no update will run), and the cost
+    model's estimate of the wall time."""
+    from c2e_jax.train import cost
+
+    notes = []
+    planned = cfg.num_iterations * cfg.n_envs
+    if planned != cfg.total_episodes:
+        notes.append(f"episodes={cfg.total_episodes} rounded up to {planned}, a multiple of "
+                     f"n_envs={cfg.n_envs} (each iteration plays n_envs episodes, as MAAC's loop)")
+    lcfg = cfg.learner_config()
+    tau = getattr(lcfg, "tau", None)
+    if isinstance(tau, float) and tau < 0.5:
+        notes.append(f"algo.tau={tau} is a keep factor (target <- tau target + (1 - tau) "
+                     f"online): the targets nearly copy the online nets at every update; a "
+                     f"Polyak rate of {tau} is algo.tau={1 - tau:.6g}")
+    bs = int(lcfg.batch_size)
+    if cfg.capacity < bs:
+        per_iter = cfg.T * cfg.n_envs
+        need = -(-bs // per_iter) * cfg.n_envs
+        notes.append(f"no update will run: the run makes {cfg.capacity} transitions per seed, "
+                     f"fewer than algo.batch_size={bs} (updates start once a batch can be "
+                     f"drawn: episodes>={need} or algo.batch_size<={cfg.capacity})")
+    est = cost.estimate_seconds(cfg, platform)
+    if est is None:
+        notes.append(f"no cost estimate for {platform} (the cost model is for the CPU)")
+    else:
+        notes.append(f"estimate: {describe_run(cfg)} ~ {cost.human(est)} on {cost.REFERENCE} "
+                     "(rough cost model, c2e_jax/train/cost.py)")
+    return notes
+
+
+def describe_run(cfg: TrainConfig) -> str:
+    """``co_tc, c2e, 50,000 episodes (task preset) x 1 seed``."""
+    preset = " (task preset)" if not cfg.episodes else ""
+    runs = f"{cfg.seeds} seed{'s' if cfg.seeds != 1 else ''}"
+    if len(cfg.sweep_points) > 1:
+        runs += f" x {len(cfg.sweep_points)} sweep points"
+    return (f"{cfg.env}, {cfg.algo}, {cfg.num_iterations * cfg.n_envs:,} episodes{preset} "
+            f"x {runs}")
+
+
+def confirm_long_run(cfg: TrainConfig, given: set[str], interactive: bool) -> None:
+    """From a terminal, a run the cost model puts above `LONG_RUN_S` needs an explicit
+    ``episodes=`` or ``yes=true`` (ConfigError otherwise); scripts and CI are not held up."""
+    from c2e_jax.train import cost
+
+    if not interactive or "episodes" in given:
+        return
+    est = cost.estimate_seconds(cfg)
+    if est is not None and est > LONG_RUN_S:
+        raise ConfigError(f"{describe_run(cfg)} ~ {cost.human(est)} on {cost.REFERENCE}: "
+                          "give episodes= explicitly, or yes=true to start it as it is")
+
+
+# exit status of `main` after a clean stop on a signal: 128 + its number, as a shell reports
+# a process killed by it (130 Ctrl-C, 143 SIGTERM: timeout, kill, SLURM; 129 SIGHUP)
+STOP_SIGNALS = ("SIGINT", "SIGTERM", "SIGHUP")
+
+
+class StopSignals:
+    """SIGINT, SIGTERM and SIGHUP ask the run to stop at the next chunk boundary with a
+    checkpoint; a second signal aborts without one. `install` / `restore` swap the process's
+    handlers (a no-op outside the main thread)."""
+
+    def __init__(self, quiet: bool = False):
+        self.quiet = quiet
+        self.signum: int | None = None
+        self.old: dict[int, object] = {}
+
+    @property
+    def requested(self) -> bool:
+        return self.signum is not None
+
+    def _handle(self, signum, frame):
+        if self.signum is not None:
+            raise KeyboardInterrupt
+        self.signum = signum
+        name = "Ctrl-C" if signum == signal.SIGINT else signal.Signals(signum).name
+        print(f"\n[train] {name}: finishing this chunk, then writing a checkpoint (a second "
+              "signal aborts without one)", file=sys.stderr, flush=True)
+
+    def install(self) -> None:
+        for name in STOP_SIGNALS:
+            sig = getattr(signal, name, None)
+            if sig is None:
+                continue
+            try:
+                self.old[sig] = signal.signal(sig, self._handle)
+            except ValueError:  # not the main thread
+                return
+
+    def restore(self) -> None:
+        for sig, handler in self.old.items():
+            signal.signal(sig, handler)
+        self.old = {}
+
+
+def compile_chunks(tr, state, n: int, log) -> float:
+    """Compile the chunk program of ``n`` iterations ahead of the first chunk and log its
+    time (the jit cache then holds it, so the chunk itself only runs); returns seconds."""
+    t0 = time.time()
+    log(f"[train] compiling the training program (chunks of {n * tr.cfg.n_envs} episodes) ...")
+    tr.run_chunk.lower(state, n).compile()
+    dt = time.time() - t0
+    log(f"[train] compiled in {dt:.1f} s" if dt >= 0.5 else "[train] compiled (cached)")
+    return dt
+
+
 def train(cfg: TrainConfig, resume: bool = False, env=None, learner=None,
           max_chunks: int | None = None, quiet: bool = False) -> dict:
     """Run (or resume) the training described by `cfg`; returns summary.json's content.
@@ -216,8 +347,10 @@ def train(cfg: TrainConfig, resume: bool = False, env=None, learner=None,
                                 tr.mesh.devices.flat[0])
     mem["per_device"] = plan
     log(f"[train] {cfg.env} algo={cfg.algo} runs={cfg.num_runs} ({cfg.seeds} seeds x "
-        f"{len(cfg.sweep_points)} sweep points) episodes={cfg.total_episodes} T={cfg.T} "
-        f"E={cfg.n_envs} -> {out}")
+        f"{len(cfg.sweep_points)} sweep points) episodes={cfg.num_iterations * cfg.n_envs} "
+        f"T={cfg.T} E={cfg.n_envs} -> {out}")
+    for note in run_notes(cfg, platform=tr.mesh.devices.flat[0].platform):
+        log(f"[train] {note}")
     log(f"[train] replay: {mem['bytes_per_transition']} B/transition x {mem['capacity']} "
         f"capacity x {mem['runs']} runs = {_gib(mem['total_bytes'])}")
     log(f"[train] memory per device: {_gib(plan['bytes_per_device'])} ({plan['runs_per_device']}"
@@ -261,22 +394,14 @@ def train(cfg: TrainConfig, resume: bool = False, env=None, learner=None,
         # purge_step hides what a killed run logged after its last checkpoint
         tb = TensorBoardLogger(os.path.join(out, "tensorboard"),
                                purge_step=it * cfg.n_envs + 1 if resume else None)
-    prog = Progress(n_iters * cfg.n_envs, it * cfg.n_envs, cfg.progress and not quiet)
+    from c2e_jax.train import cost
 
-    stop = {"flag": False}
-    old_handler = None
-
-    def on_sigint(signum, frame):
-        if stop["flag"]:
-            raise KeyboardInterrupt
-        stop["flag"] = True
-        print("\n[train] Ctrl-C: finishing this chunk, then writing a checkpoint "
-              "(press again to abort without one)", file=sys.stderr, flush=True)
-
-    try:
-        old_handler = signal.signal(signal.SIGINT, on_sigint)
-    except ValueError:  # not the main thread
-        old_handler = None
+    platform = tr.mesh.devices.flat[0].platform
+    est = cost.estimate_seconds(cfg, platform)
+    if est is not None and n_iters:
+        est = (est - cost.COMPILE_S) * (n_iters - it) / n_iters
+    prog = Progress(n_iters * cfg.n_envs, it * cfg.n_envs, cfg.progress and not quiet, est)
+    stop = StopSignals(quiet)
 
     def save(state):
         meta = {"fingerprint": fp, "rows": _nan_to_none(rows), "wall_s": wall,
@@ -289,7 +414,11 @@ def train(cfg: TrainConfig, resume: bool = False, env=None, learner=None,
     chunks = 0
     interrupted = False
     diverged = None
+    stop.install()
     try:
+        if it < n_iters:
+            compile_chunks(tr, state, min(chunk_iters, n_iters - it), log)
+            prog.start_line()
         while it < n_iters:
             n = min(chunk_iters, n_iters - it)
             state, logs = tr.run_chunk(state, n)
@@ -313,15 +442,14 @@ def train(cfg: TrainConfig, resume: bool = False, env=None, learner=None,
             prog.update(it * cfg.n_envs, sum(last) / len(last),
                         f"upd {int(logs['updates'][-1])}")
             done = it >= n_iters
-            halt = stop["flag"] or (max_chunks is not None and chunks >= max_chunks)
+            halt = stop.requested or (max_chunks is not None and chunks >= max_chunks)
             if done or halt or chunks % cfg.ckpt_every == 0:
                 save(state)
             if halt and not done:
                 interrupted = True
                 break
     finally:
-        if old_handler is not None:
-            signal.signal(signal.SIGINT, old_handler)
+        stop.restore()
         mngr.close()
         if tb is not None:
             tb.close()
@@ -330,6 +458,8 @@ def train(cfg: TrainConfig, resume: bool = False, env=None, learner=None,
     summary.update({"env": cfg.env, "algo": cfg.algo, "episodes_done": it * cfg.n_envs,
                     "episodes_planned": n_iters * cfg.n_envs, "wall_s": wall,
                     "interrupted": interrupted or bool(diverged), "diverged": diverged})
+    if interrupted and stop.signum is not None:
+        summary["signal"] = signal.Signals(stop.signum).name
     if writer:
         outputs.write_json(os.path.join(out, "summary.json"), summary)
     if rows and writer:
@@ -455,11 +585,25 @@ def init_distributed_from_argv(argv: list[str]) -> None:
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if any(a in ("-h", "--help", "help") for a in argv):
-        print(help_text())
+        algo = next((a.split("=", 1)[1] for a in argv if a.startswith("algo=")), None)
+        try:
+            print(help_text(algo))
+        except ConfigError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
         return 0
     try:
+        yes = [a for a in argv if a.split("=", 1)[0].strip().removeprefix("--") == "yes"]
+        argv = [a for a in argv if a not in yes]
+        from c2e_jax.train.cli import parse_value
+
+        go = any(parse_value("yes", a.split("=", 1)[1], bool) if "=" in a else True
+                 for a in yes)
         init_distributed_from_argv(argv)
         cfg, resume = resolve(argv)
+        given = {a.split("=", 1)[0].strip().removeprefix("--") for a in argv}
+        if not resume and not go:
+            confirm_long_run(cfg, given, sys.stdin.isatty() and sys.stderr.isatty())
         summary = train(cfg, resume=resume)
     except (ConfigError, CheckpointError) as e:
         print(f"error: {e}", file=sys.stderr)
@@ -467,7 +611,15 @@ def main(argv: list[str] | None = None) -> int:
     except DivergedError as e:
         print(f"error: {e}", file=sys.stderr)
         return 3
-    return 130 if summary.get("interrupted") else 0
+    return exit_status(summary)
+
+
+def exit_status(summary: dict) -> int:
+    """`main`'s exit status for a finished or stopped run's summary: 0 done, 128 + the
+    signal's number when a signal stopped it (130 SIGINT, 143 SIGTERM, 129 SIGHUP)."""
+    if summary.get("interrupted"):
+        return 128 + int(getattr(signal, summary.get("signal") or "SIGINT"))
+    return 0
 
 
 if __name__ == "__main__":

@@ -19,7 +19,8 @@ def _algos() -> dict:
         ("c2e_no_en", "wo_en", "C2E-MARL w/o En: one critic, contrastive loss kept"),
         ("c2e_no_cl", "wo_cl", "C2E-MARL w/o CL: K critics, no contrastive loss"),
         ("c2e_no_en_cl", "wo_en_cl", "C2E-MARL w/o En&CL: one critic, no contrastive loss "
-         "(the paper's ablation: tau 0.995, dropout and Eq. 8's target kept; see algo=maac)"),
+         "(the paper's ablation: keep factor tau 0.995, dropout and Eq. 8's target kept; see "
+         "algo=maac)"),
         ("c2e_maxmin", "maxmin", "C2E-MARL w/ Maxmin: min over all K target critics"),
         ("c2e_average", "average", "C2E-MARL w/ Average: mean over all K target critics"),
     ]
@@ -27,13 +28,12 @@ def _algos() -> dict:
     # coherent readings of the paper (docs/decisions.md, "Learner: readings of the paper")
     algos["c2e_maac_schedule"] = Algo(
         "c2e_maac_schedule", LEARNER, {},
-        "C2E-MARL on MAAC's schedule (4 updates per 100 transitions); = algo=c2e today")
+        "C2E-MARL on MAAC's schedule (4 updates per 100 transitions); the same as algo=c2e")
     algos["c2e_paper_literal"] = Algo(
         "c2e_paper_literal", LEARNER, VARIANTS["paper_literal"],
         "C2E-MARL as Algorithm 1 is written: one update per environment step (lines 5-10), "
         "K actor and target steps per update (13-18), target policy in y (12), momentum "
-        "key encoder psi_bar (1), Bernoulli masks (14); on Co-Comm it leads for 1,500 "
-        "episodes, then its critics diverge (docs/results/reproduction.md 1m)",
+        "key encoder psi_bar (1), Bernoulli masks (14)",
         train_overrides={"steps_per_update": 1, "num_updates": 1})
     algos["c2e_paper_text"] = Algo(
         "c2e_paper_text", LEARNER, VARIANTS["paper_text"],
@@ -42,19 +42,16 @@ def _algos() -> dict:
     algos["c2e_high_rate"] = Algo(
         "c2e_high_rate", LEARNER, VARIANTS["high_rate"],
         "C2E-MARL at 4x MAAC's update rate (4 updates per 25 transitions) with the mean of "
-        "the K target critics (Table 3's w/ Average) and InfoNCE over 256 samples; on "
-        "Co-Comm ahead of its ablations at equal episodes, 5 seeds, inside the noise "
-        "(docs/results/reproduction.md 1t)",
+        "the K target critics (Table 3's w/ Average) and InfoNCE over 256 samples",
         train_overrides={"steps_per_update": 25})
     # single knobs of the "InfoNCE task too easy" question (reproduction.md sections 1d-1f)
     knobs = [
-        ("c2e_cw1", "cw1", "C2E-MARL with the InfoNCE loss at weight 1 (Eq. 9 simply added; "
-         "the default before 2026-12-14, behind weight 0.1 on Co-Comm, "
-         "docs/results/reproduction.md 1d)"),
-        ("c2e_cw01", "cw01", "C2E-MARL with the InfoNCE loss at weight 0.1 explicitly (= "
-         "algo=c2e since 2026-12-14; kept so that older commands run unchanged)"),
+        ("c2e_cw1", "cw1", "C2E-MARL with the InfoNCE loss at weight 1 (Eq. 9 simply added "
+         "to the TD loss)"),
+        ("c2e_cw01", "cw01", "C2E-MARL with the InfoNCE loss at weight 0.1 explicitly (the "
+         "same as algo=c2e; older commands run unchanged)"),
         ("c2e_do01", "do01", "C2E-MARL with dropout 0.1 (Section 5.6) instead of Table 1's "
-         "0.01, nothing else changed (docs/results/reproduction.md 1e)"),
+         "0.01, nothing else changed"),
         ("c2e_momentum_key", "momentum_key", "C2E-MARL with the InfoNCE positives from a "
          "momentum key encoder psi_bar (Algorithm 1 line 1, keep factor algo.key_tau), "
          "nothing else changed"),

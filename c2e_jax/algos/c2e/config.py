@@ -72,6 +72,22 @@ FIELD_HELP = {
     "alpha": "entropy temperature = 1 / MAAC's reward_scale (0.01)",
     "contrastive_weight": "weight of the InfoNCE loss (0 = w/o CL: not compiled; the paper "
                           "gives none, default 0.1)",
+    "actor_hidden": "hidden units of every actor MLP (leaky ReLU; paper: [128,128])",
+    "encoder_hidden": "width H of the state and state-action encoders and of the attention "
+                      "embedding (the Q head sees 2 H)",
+    "critic_hidden": "width of the Q head's hidden layer (paper: 128)",
+    "attention_heads": "number of attention heads (must divide encoder_hidden; MAAC: 4)",
+    "ensemble_size": "K, critic members per agent (paper: 5; 1 = w/o En)",
+    "num_candidates": "|C|, target members drawn per agent and update for the random min "
+                      "of Eq. 8 (paper: 2)",
+    "target_mode": "target over the K target critics: random_min (Eq. 8) | min (w/ Maxmin) "
+                   "| mean (w/ Average)",
+    "batch_size": "replay batch size B the trainer samples (MAAC: 1024)",
+    "contrastive_batch": "InfoNCE over only the first this many samples of the batch "
+                         "(none = the whole batch; the cost is quadratic in it)",
+    "entropy_in_discount": "true = Eq. 8, y = r + gamma (Q - alpha log pi); false = MAAC, "
+                           "y = r + gamma Q - alpha log pi",
+    "bootstrap_masks": "false skips drawing the bootstrap masks (as bootstrap_prob=1)",
     "contrastive_temperature": "InfoNCE temperature of Eq. 9",
     "bootstrap_prob": "Bernoulli probability of the per-member bootstrap masks",
     "critic_weight_decay": "L2 weight decay inside the critic's Adam (MAAC: 1e-3)",

@@ -1,0 +1,88 @@
+"""A rough cost model: wall seconds of a training run on the 2-core reference CPU.
+
+`estimate_seconds(cfg)` is what `c2e_jax.train` prints before it compiles and what the
+campaign planner (`experiments.run ... plan=true`) sums. It is an estimate, good to about a
+factor of two: per task and learner family, the seconds per episode of one run at MAAC's
+schedule (4 updates of batch 1,024 per 100 transitions), measured with `make bench` and from
+committed 5-seed cells run alone on the 2-core machine (docs/benchmarks.md,
+docs/experiments.md), then scaled by
+
+* the number of runs (seeds x sweep points; vmapped runs cost about linearly on a CPU),
+* the update rate (updates per episode against MAAC's), for the update's share of the cost,
+* the batch size (the update's share scales about linearly),
+* K for the C2E family (between the K = 1 and K = 5 figures) and the InfoNCE batch,
+
+plus about a minute of compilation. It has no figures for accelerators: on a GPU it returns
+None and the trainer says so.
+"""
+
+from __future__ import annotations
+
+# seconds per episode of ONE run at the default schedule and sizes, by task and family;
+# rollouts and replay are `ROLLOUT_SHARE` of it, the rest is the update
+S_PER_EPISODE: dict[str, dict[str, float]] = {
+    # co_comm: K5 bench 1.53 s/episode at 5 seeds; K5 w/o CL 0.25 and K1 (maac) 0.05 from
+    # the campaign_cpu_co_comm cells; baselines from the same campaign (alone)
+    "co_comm": {"c2e_k5": 0.31, "c2e_k5_no_cl": 0.25, "attention_k1": 0.05,
+                "maddpg": 0.016, "mad3pg": 0.022, "value": 0.010, "mmd_mix": 0.023},
+    # rover_tower: K5 bench 7.74 s/episode at 5 seeds, one-seed shards 1.3-1.8; maac 5
+    # seeds ~55 min per 3,000 episodes; value-based cells from campaign_cpu_rover_tower
+    "rover_tower": {"c2e_k5": 1.55, "c2e_k5_no_cl": 0.93, "attention_k1": 0.22,
+                    "maddpg": 0.17, "mad3pg": 0.22, "value": 0.023, "mmd_mix": 0.05},
+    # co_tc: K5 bench 30.8 s/episode at 5 seeds, K1 0.57, maddpg 2.46 and mad3pg 2.58 at
+    # 1 seed (make bench); value-based scaled from rover_tower by the K1 ratio
+    "co_tc": {"c2e_k5": 6.2, "c2e_k5_no_cl": 3.7, "attention_k1": 0.57,
+              "maddpg": 2.46, "mad3pg": 2.58, "value": 0.06, "mmd_mix": 0.13},
+}
+ROLLOUT_SHARE = 0.1
+COMPILE_S = 60.0
+REFERENCE = "the 2-core reference CPU"
+DEFAULT_BATCH = 1024
+DEFAULT_UPDATES_PER_100 = 4
+
+
+def _family_seconds(costs: dict, learner_name: str, lcfg) -> float:
+    """Seconds per episode of one run at MAAC's schedule for this learner and config."""
+    if learner_name == "c2e":
+        k = int(getattr(lcfg, "ensemble_size", 5))
+        cw = float(getattr(lcfg, "contrastive_weight", 0.0))
+        full = costs["c2e_k5"]
+        no_cl = costs["c2e_k5_no_cl"]
+        k1 = costs["attention_k1"]
+        if cw > 0:
+            cb = getattr(lcfg, "contrastive_batch", None)
+            frac = 1.0 if cb is None else min(1.0, int(cb) / max(int(lcfg.batch_size), 1))
+            k5 = no_cl + (full - no_cl) * frac
+        else:
+            k5 = no_cl
+        return k1 + (k5 - k1) * (k - 1) / 4.0
+    if learner_name in ("iql", "vdn", "qmix"):
+        return costs["value"]
+    return costs.get(learner_name, costs["attention_k1"])
+
+
+def estimate_seconds(cfg, platform: str = "cpu") -> float | None:
+    """Estimated wall seconds of ``cfg`` (a `TrainConfig`) from scratch on the reference
+    CPU, or None (no figures for this task or platform)."""
+    if platform != "cpu" or cfg.env not in S_PER_EPISODE:
+        return None
+    lcfg = cfg.learner_config()
+    base = _family_seconds(S_PER_EPISODE[cfg.env], cfg.learner.name, lcfg)
+    # updates per 100 transitions against MAAC's 4 per 100
+    rate = (cfg.num_updates * 100.0 / cfg.steps_per_update) / DEFAULT_UPDATES_PER_100
+    batch = int(getattr(lcfg, "batch_size", DEFAULT_BATCH)) / DEFAULT_BATCH
+    length = cfg.T / {"co_tc": 100}.get(cfg.env, 25)
+    per_episode = base * length * (ROLLOUT_SHARE + (1.0 - ROLLOUT_SHARE) * rate * batch)
+    episodes = cfg.num_iterations * cfg.n_envs
+    return COMPILE_S + per_episode * episodes * cfg.num_runs
+
+
+def human(seconds: float) -> str:
+    """``45 s``, ``12 min``, ``3.4 h``, ``4.1 days``."""
+    if seconds < 90:
+        return f"{seconds:.0f} s"
+    if seconds < 90 * 60:
+        return f"{seconds / 60:.0f} min"
+    if seconds < 48 * 3600:
+        return f"{seconds / 3600:.1f} h"
+    return f"{seconds / 86400:.1f} days"
