@@ -1,24 +1,40 @@
-# c2e-jax: every target installs what it needs first (idempotent).
+# c2e-jax: every target installs what it needs first (idempotent): training needs only the
+# package (jax, flax, optax, ...); the tests add the dev and tensorboard extras; the benchmark
+# adds the bench extra (jaxmarl, mpe2: the reference environments it times against).
 PY      ?= python3
 VENV    := .venv
 VPY     := $(VENV)/bin/python
-STAMP   := $(VENV)/.installed
+CORE    := $(VENV)/.installed-core
+STAMP   := $(VENV)/.installed-dev
+BENCHSTAMP := $(VENV)/.installed-bench
 ENV     ?= co_comm
 EPISODES ?= 3000
 SEEDS   ?= 5
 
-.PHONY: install test test-portable lint bench train sweep clean table2 table3 fig5 fig6 fig7 report
+.PHONY: install test test-fast test-portable lint bench train sweep clean table2 table3 fig5 fig6 fig7 report
 
-$(STAMP): pyproject.toml
+$(CORE): pyproject.toml
 	test -x $(VPY) || $(PY) -m venv $(VENV)
 	$(VPY) -m pip install -q --upgrade pip
-	$(VPY) -m pip install -q -e ".[dev,bench,tensorboard]"
+	$(VPY) -m pip install -q -e .
+	touch $(CORE)
+
+$(STAMP): $(CORE)
+	$(VPY) -m pip install -q -e ".[dev,tensorboard]"
 	touch $(STAMP)
+
+$(BENCHSTAMP): $(STAMP)
+	$(VPY) -m pip install -q -e ".[dev,bench,tensorboard]"
+	touch $(BENCHSTAMP)
 
 install: $(STAMP)
 
 test: $(STAMP)
 	$(VPY) -m pytest tests
+
+# the edit-test loop: the suite without the tests marked slow (docs/testing.md)
+test-fast: $(STAMP)
+	$(VPY) -m pytest tests -m "not slow"
 
 # the whole suite twice more: at XLA's default optimisation level with its CPU code generation
 # capped at AVX2, then at level 0 (as make test, tests/conftest.py) capped at SSE4.2. Results
@@ -31,10 +47,10 @@ test-portable: $(STAMP)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 
-bench: $(STAMP)
+bench: $(BENCHSTAMP)
 	$(VPY) -m experiments.bench
 
-train: $(STAMP)
+train: $(CORE)
 	$(VPY) -m c2e_jax.train env=co_comm episodes=600 seeds=1 out=runs/make_train
 
 sweep: $(STAMP)

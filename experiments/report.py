@@ -936,8 +936,36 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, CheckpointError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    print(res["report"])
+    print(headline(res))
+    print(f"report: {res['report']}")
     return 0
+
+
+def headline(res: dict) -> str:
+    """The report's headline as plain text: per task and method, ours (r_avg ± r_std over
+    seeds, seeds x episodes) beside the paper's value and where ours falls against its
+    band; the cells when no Table 2 row exists."""
+    rows = res["tables"].get("table2") or []
+    if not rows:
+        cells = res["tables"].get("cells") or []
+        return "\n".join(f"{c['cell']:<28} {c['status']:<8} {c['seeds']} seeds x "
+                         f"{c['episodes']:,} episodes" for c in cells)
+
+    def num(v, fmt="{:+.3f}"):
+        return fmt.format(v) if isinstance(v, int | float) and v == v else "-"
+
+    out = [f"{'task':<12} {'method':<20} {'ours r_avg ± r_std':<18} {'seeds x ep':<11} "
+           f"{'paper':<14} vs paper"]
+    for r in rows:
+        ours = (f"{num(r.get('r_avg'))} ± {num(r.get('r_std'), '{:.3f}')}"
+                if r.get("status") == "done" else r.get("status", "-"))
+        paper = (f"{num(r.get('paper_r_avg'), '{:+.2f}')} ± "
+                 f"{num(r.get('paper_r_std'), '{:.2f}')}"
+                 if r.get("paper_r_avg") is not None else "-")
+        runs = f"{r.get('seeds', '-')} x {r.get('episodes', 0):,}"
+        out.append(f"{r['task']:<12} {r['label']:<20} {ours:<18} {runs:<11} {paper:<14} "
+                   f"{r.get('band') or '-'}")
+    return "\n".join(out)
 
 
 if __name__ == "__main__":

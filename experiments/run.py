@@ -457,8 +457,23 @@ def run(argv: list[str]) -> int:
     todo = [(c, *resolve_cell(c, status[c.key][0])) for c in cells
             if status[c.key][0] != "done"]
     if opts.plan_only:
+        from c2e_jax.train import cost
+
+        total = 0.0
+        todo_cfg = {c.key: cfg for c, cfg, _ in todo}
         for c in cells:
-            log(f"[plan] {c.key:<28} {status[c.key][0]:<6} " + " ".join(c.argv))
+            est = None
+            if c.key in todo_cfg:
+                cfg = todo_cfg[c.key]
+                est = cost.estimate_seconds(cfg)
+                if est is not None and status[c.key][0] != "new":
+                    done_ep = float((status[c.key][1] or {}).get("episodes_done") or 0)
+                    est *= max(0.0, 1.0 - done_ep / max(cfg.num_iterations * cfg.n_envs, 1))
+                total += est or 0.0
+            cost_s = f"~{cost.human(est):>9}" if est is not None else " " * 10
+            log(f"[plan] {c.key:<28} {status[c.key][0]:<6} {cost_s} " + " ".join(c.argv))
+        log(f"[plan] {len(todo)} of {len(cells)} cells to train, estimated ~{cost.human(total)}"
+            f" on {cost.REFERENCE}, one cell at a time (c2e_jax/train/cost.py; rough)")
         return 0
     update_manifest(opts, cells)
     finished: list[tuple[float, float]] = []

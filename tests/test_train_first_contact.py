@@ -229,3 +229,49 @@ def test_tau_is_one_keep_factor_and_rate_names_are_refused():
         f = learner_fields(learner.config_cls).get("tau")
         if f is not None:
             assert "keep factor" in f[2], learner.name
+
+
+# ------------------------------------------------------------------- report and plan lines
+def test_report_prints_the_headline_table(tmp_path, capsys):
+    import shutil
+
+    from experiments import report
+
+    src = os.path.join(os.path.dirname(HERE), "docs", "results", "campaign_cpu_rover_tower")
+    shutil.copytree(src, tmp_path / "c", ignore=shutil.ignore_patterns("*.gif"))
+    assert report.main([str(tmp_path / "c")]) == 0
+    out = capsys.readouterr().out
+    lines = out.splitlines()
+    assert lines[0].split()[:3] == ["task", "method", "ours"]
+    maac = next(ln for ln in lines if " MAAC " in ln)
+    assert re.search(r"rover_tower\s+MAAC\s+\+0\.\d{3} ± 0\.\d{3}\s+5 x 3,000\s+\+4\.56 ± 1\.25"
+                     r"\s+below", maac), maac
+    assert lines[-1].startswith("report: ") and lines[-1].endswith("report.md")
+
+
+def test_plan_prints_each_cells_cost_and_the_total(tmp_path, capsys):
+    from experiments import run
+
+    assert run.run(["table2", "budget=cpu", "tasks=[co_comm]", "algos=[iql,c2e]",
+                    "plan=true", f"out={tmp_path}"]) == 0
+    err = capsys.readouterr().err
+    iql = next(ln for ln in err.splitlines() if "co_comm/iql" in ln)
+    assert re.search(r"new\s+~\s*\d+ min", iql), iql
+    assert re.search(r"\[plan\] 2 of 2 cells to train, estimated ~\d+ min on the 2-core", err)
+
+
+def test_one_version_number():
+    import importlib.metadata
+
+    import c2e_jax
+
+    root = os.path.dirname(HERE)
+    with open(os.path.join(root, "pyproject.toml")) as f:
+        py = f.read()
+    assert 'dynamic = ["version"]' in py and 'attr = "c2e_jax.__version__"' in py
+    assert not re.search(r'^version\s*=\s*"', py, re.M)
+    with open(os.path.join(root, "CITATION.cff")) as f:
+        cff = f.read()
+    assert re.search(r"^version: (\S+)$", cff, re.M).group(1) == c2e_jax.__version__
+    assert importlib.metadata.version("c2e-jax") == c2e_jax.__version__
+    assert os.path.exists(os.path.join(root, "LICENSE"))
