@@ -12,6 +12,7 @@ cell found, and writes into ``out``:
   no cell exists;
 * ``poi.csv``: per task, the probability that C2E-MARL improves on each other method, with
   its stratified-bootstrap CI;
+* ``readme_table.md``: the compact form the README shows (ours and, in brackets, the paper);
 * ``table2.png``: a dot-and-interval chart per task: ours (mean, 95% CI) against the paper
   (r_avg ± r_std).
 
@@ -140,6 +141,23 @@ def markdown(table: list[dict], poi: list[dict], reps: int) -> str:
     return "\n".join(lines) + "\n"
 
 
+def compact(table: list[dict]) -> str:
+    """The README's table: one row per method, per task "ours (paper)"; "not run" where no
+    cell exists."""
+    by = {(r["task"], r["method"]): r for r in table}
+    lines = ["| method | " + " | ".join(f"{paper_values.TASK_LABELS[t]}: ours (paper)"
+                                        for t in TASKS) + " |",
+             "|---|" + "---|" * len(TASKS)]
+    for m in paper_values.TABLE2_METHODS:
+        cells = []
+        for t in TASKS:
+            r = by[(t, m)]
+            paper = "-" if r["paper_r_avg"] is None else f"{r['paper_r_avg']:+.2f}"
+            cells.append(f"{_cell(r)} ({paper})")
+        lines.append(f"| {paper_values.label(m)} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def plot(path: str, table: list[dict]) -> None:
     """Dot-and-interval chart: per task, ours (mean, 95% CI; filled) and the paper (r_avg ±
     r_std; hollow), one row per method."""
@@ -195,6 +213,8 @@ def build(campaigns: list[str], out: str, reps: int = REPS, seed: int = 0) -> di
            + (f" seed={seed}" if seed else "") + "`\n")
     with open(os.path.join(out, "table2.md"), "w") as f:
         f.write(md)
+    with open(os.path.join(out, "readme_table.md"), "w") as f:
+        f.write(compact(table))
     plot(os.path.join(out, "table2.png"), table)
     return {"table": table, "poi": poi, "out": out}
 

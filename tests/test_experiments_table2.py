@@ -39,7 +39,7 @@ def test_combined_table_rows_poi_and_byte_for_byte(tmp_path):
     assert "not run" in md and "Regenerate:" in md
     table2.build(CAMPAIGNS, str(tmp_path / "b"), reps=300, seed=0)
     a, b = _digests(tmp_path / "a"), _digests(tmp_path / "b")
-    assert a.keys() == {"poi.csv", "table2.csv", "table2.md", "table2.png"}
+    assert a.keys() == {"poi.csv", "readme_table.md", "table2.csv", "table2.md", "table2.png"}
     assert [a[k] for k in ("poi.csv", "table2.csv", "table2.png")] == [
         b[k] for k in ("poi.csv", "table2.csv", "table2.png")]
 
