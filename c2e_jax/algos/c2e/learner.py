@@ -313,7 +313,9 @@ def _actor_step(pol, critic_params, x_obs, gumbel, hp: HParams, cfg: C2EConfig, 
     mom = cfg.norm_momentum
     norm_mean = (1 - mom) * norm_mean + mom * bmean
     norm_var = (1 - mom) * norm_var + mom * bvar * (b / (b - 1))  # unbiased, as torch BN
-    return (params, opt_state, norm_mean, norm_var), {**p_aux, "grad_norms": a_norms}
+    aux = {**p_aux, "grad_norms": a_norms, "grads": a_grads, "logits": logits,
+           "q_all": q_pol, "actions": a_pol_oh}
+    return (params, opt_state, norm_mean, norm_var), aux
 
 
 def _soft_targets(targets, actor_params, critic_params, tau):
@@ -401,6 +403,22 @@ def _param_dtype(state: LearnerState):
 def update_with_draws(state: LearnerState, batch: Batch, draws: UpdateDraws):
     """`update_step` with its random draws given (see `UpdateDraws`). Runs in the dtype of the
     state's parameters (float32 in training; float64 in the reference test)."""
+    new_state, metrics, _ = update_internals(state, batch, draws)
+    return new_state, metrics
+
+
+def update_internals(state: LearnerState, batch: Batch, draws: UpdateDraws):
+    """`update_with_draws` that also returns the intermediate values a parity check reads
+    (nothing extra is computed; `update_with_draws` drops them):
+
+    critic_grads (after the 1/N scaling and clipping, before Adam's weight decay),
+    critic_grad_norms [K] (before clipping), q [K, N, B] (Q at the batch's actions), y [N, B]
+    (the target), q_next [K, N, B], logp_next [N, B], next_logits [N, B, A] (target actions'
+    log-probability and logits), actor_grads (after clipping), actor_grad_norms [N],
+    pol_logits [N, B, A], pol_q_all [N, B, A] (updated critics at the policy actions),
+    pol_actions [N, B, A] (one-hot), td [K, N], reg [K, N], pol_loss [N], pol_entropy [N].
+    With ``nested_updates`` the actor entries are None except the norms, losses and entropies
+    (which carry a leading K axis)."""
     cfg, spec, hp = state.cfg, state.spec, state.hparams
     _check_batch(batch, spec)
     n, a_dim = spec.num_agents, spec.max_action_dim
@@ -460,6 +478,7 @@ def update_with_draws(state: LearnerState, batch: Batch, draws: UpdateDraws):
         def nested(carry, gumbel):
             pol, targets = carry
             pol, aux = _actor_step(pol, critic_params, x_obs, gumbel, hp, cfg, spec)
+            aux = {k: aux[k] for k in ("loss", "entropy", "grad_norms")}  # no stacked extras
             return (pol, _soft_targets(targets, pol[0], critic_params, hp.tau)), aux
 
         (pol, targets), p_aux = jax.lax.scan(nested, (pol, targets), draws.policy_gumbel)
@@ -494,7 +513,13 @@ def update_with_draws(state: LearnerState, batch: Batch, draws: UpdateDraws):
         "critic_grad_norm": jnp.mean(c_norms),
         "policy_grad_norm": jnp.mean(a_norms),
     }
-    return new_state, {k: v.astype(dt) for k, v in metrics.items()}
+    internals = {"critic_grads": c_grads, "critic_grad_norms": c_norms, "q": q, "y": y,
+                 "q_next": q_next, "logp_next": logp_next, "next_logits": next_logits,
+                 "actor_grads": p_aux.get("grads"), "actor_grad_norms": a_norms,
+                 "pol_logits": p_aux.get("logits"), "pol_q_all": p_aux.get("q_all"),
+                 "pol_actions": p_aux.get("actions"), "td": c_aux["td"], "reg": c_aux["reg"],
+                 "pol_loss": p_aux["loss"], "pol_entropy": p_aux["entropy"]}
+    return new_state, {k: v.astype(dt) for k, v in metrics.items()}, internals
 
 
 # ----------------------------------------------------------------------------- act
