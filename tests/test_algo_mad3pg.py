@@ -41,6 +41,7 @@ def test_config_defaults_supports_and_validation():
     assert (cfg.actor_hidden, cfg.gamma, cfg.tau, cfg.batch_size) == ((128, 128), 0.99, 0.995,
                                                                       1024)
     assert set(MAD3PGConfig.FIELD_HELP) == {f.name for f in dataclasses.fields(MAD3PGConfig)}
+    # v_min = v_max = None: the supports of runs saved before the per-task presets
     assert {t: support_bounds(cfg, s) for t, s in TASK_SPECS.items()} == {
         "co_comm": (-800.0, 0.0), "rover_tower": (-400.0, 1000.0), "co_tc": (-200.0, 400.0)}
     assert support_bounds(MAD3PGConfig(reward_norm="buffer"), TASK_SPECS["co_tc"]) == (
@@ -50,7 +51,7 @@ def test_config_defaults_supports_and_validation():
     assert z.shape == (51,) and float(z[0]) == -400 and float(z[-1]) == 1000
     assert float(z[1] - z[0]) == 28.0
     with pytest.raises(ValueError, match=r"MAD3PGConfig\.v_min / MAD3PGConfig\.v_max: no "
-                                         r"default support.*algo\.v_min="):
+                                         r"support given.*algo\.v_min="):
         LEARNER.init(jax.random.key(0), MAD3PGConfig(), EnvSpec((2, 2), (3, 3)))
     for bad, match in ((dict(v_min=1.0, v_max=1.0), r"MAD3PGConfig\.v_min must be <"),
                        (dict(v_min=-1.0), r"MAD3PGConfig\.v_min and MAD3PGConfig\.v_max"),
@@ -144,6 +145,68 @@ def test_update_matches_float64_reference():
         ap.check_against_reference(new, metrics, ref, REF_SPEC, RTOL, ATOL)
 
 
+# ------------------------------------------------------------------- support from the task
+
+
+def test_the_presets_supports_follow_from_the_papers_reward_range():
+    """algo=mad3pg sets each task's support from the per-step reward range of the paper's
+    Table 2 on that task (min r_avg - r_std, max r_avg + r_std over methods) as discounted
+    returns at gamma 0.99, rounded outward to 10 (docs/decisions.md)."""
+    from c2e_jax.train.cli import parse_args
+    from experiments import paper_values
+
+    for task in ("co_comm", "rover_tower", "co_tc"):
+        rows = [paper_values.TABLE2[m][task] for m in paper_values.TABLE2]
+        lo = min(r["r_avg"] - r["r_std"] for r in rows)
+        hi = max(r["r_avg"] + r["r_std"] for r in rows)
+        assert mad3pg.TASK_REWARD_RANGES[task] == pytest.approx((lo, hi))
+        want = mad3pg.support_from_reward_range(lo, hi, 0.99)
+        lcfg = parse_args(["algo=mad3pg", f"env={task}"]).learner_config()
+        assert (lcfg.v_min, lcfg.v_max) == want == mad3pg.TASK_SUPPORTS[task]
+    assert mad3pg.TASK_SUPPORTS == {"co_comm": (-290.0, 0.0), "rover_tower": (-240.0, 590.0),
+                                    "co_tc": (-160.0, 110.0)}
+    # the command line still wins over the preset
+    lcfg = parse_args(["algo=mad3pg", "algo.v_min=-100", "algo.v_max=5"]).learner_config()
+    assert (lcfg.v_min, lcfg.v_max) == (-100.0, 5.0)
+    assert mad3pg.support_from_reward_range(-1.0, 0.0, 0.9, step=1.0) == (-10.0, 0.0)
+
+
+def _q_after(support, updates, reward=-0.8, gamma=0.9):
+    """Mean Q of a MAD3PG critic after ``updates`` updates on a task whose every reward is
+    ``reward`` (true Q = reward / (1 - gamma) everywhere; time limits are not terminal)."""
+    spec = EnvSpec((2, 2), (2, 2))
+    cfg = MAD3PGConfig(actor_hidden=(16, 16), critic_hidden=(32, 32), batch_size=64,
+                       norm_in=False, gamma=gamma, tau=0.9, v_min=support[0], v_max=support[1])
+    state = LEARNER.init(jax.random.key(0), cfg, spec)
+
+    def body(st, k):
+        k1, k2, k3, k4 = jax.random.split(k, 4)
+        b = ap.as_batch({"obs": jax.random.normal(k1, (64, 2, 2)),
+                         "actions": jax.random.randint(k2, (64, 2), 0, 2),
+                         "rewards": jnp.full((64, 2), reward),
+                         "next_obs": jax.random.normal(k3, (64, 2, 2)),
+                         "dones": jnp.zeros((64, 2)), "reward_mean": jnp.zeros(2),
+                         "reward_std": jnp.ones(2)})
+        st, m = LEARNER.update_step(st, b, k4)
+        return st, m["q_mean"]
+
+    _, q = jax.jit(lambda s: jax.lax.scan(body, s, jax.random.split(jax.random.key(1),
+                                                                    updates)))(state)
+    return float(q[-1])
+
+
+def test_a_support_from_the_reward_range_reaches_the_true_value_and_a_wide_one_lags():
+    """Rewards -0.8 in a reward range [-1, 0], gamma 0.9 (keep factor 0.9): true Q = -8.
+    The support from the range, [-10, 0], starts at -5 and is within 0.5 of -8 after 250
+    updates (measured -7.62); a support as much wider as Co-Comm's old one was than its
+    derived one (800 / 290) starts at -13.8 and is still 0.62 off (measured -8.62)."""
+    true = -0.8 / (1 - 0.9)
+    derived = mad3pg.support_from_reward_range(-1.0, 0.0, 0.9, step=1.0)
+    assert abs(_q_after(derived, 250) - true) < 0.5
+    wide = (derived[0] * 800 / 290, 0.0)
+    assert abs(_q_after(wide, 250) - true) > 0.5
+
+
 # ----------------------------------------------------------------------------- probe game
 
 
@@ -195,11 +258,12 @@ def test_beats_random_on_co_comm(tmp_path):
     [-200, 0]: the final-10% r_avg beats uniform random play (-1.63 per step in this test)
     by >= 0.3 per step, each seed above random.
 
-    Not the default support [-800, 0] of spec §3.4: its atoms are 16 apart while Co-Comm's
+    Not the old support [-800, 0] of spec 3.4: its atoms are 16 apart while Co-Comm's
     returns span about [-150, -50] (gamma 0.99, -0.5 to -1.5 per step), so within 600
     episodes one seed of two stayed at random play at XLA's optimisation level 0 (-1.76,
     mean -1.38), while [-200, 0] (atoms 4 apart) gave -0.94 / -0.66 (seeds 0-1 / 7-8) at
-    level 0 and -0.97 / -0.68 at the default level."""
+    level 0 and -0.97 / -0.68 at the default level. (The preset's [-290, 0] is not used here
+    so that the measured figures above stay valid.)"""
     trainer_checks.check_beats_random(
         ["env=co_comm", "episodes=600", "seeds=2", "chunk_episodes=600", "algo=mad3pg",
          "algo.actor_hidden=[64,64]", "algo.critic_hidden=[64,64]", "algo.batch_size=256",

@@ -28,22 +28,28 @@ MODULES = ("c2e", "maac", "value", "maddpg", "mad3pg")
 class Algo:
     """A named preset of a learner: ``config(**extra)`` = learner config with `overrides`
     and then `extra` applied. `train_overrides` are trainer fields (`TrainConfig`, e.g. the
-    update schedule) the preset changes unless the command line sets them."""
+    update schedule) the preset changes unless the command line sets them; `task_overrides`
+    are learner fields it sets for one task (e.g. MAD3PG's support) unless the command line
+    sets them."""
 
     name: str
     learner: Learner
     overrides: MappingProxyType
     help: str
     train_overrides: MappingProxyType
+    task_overrides: MappingProxyType  # {task: {field: value}}: per-task learner presets
 
     def __init__(self, name: str, learner: Learner, overrides: dict | None = None,
-                 help: str = "", train_overrides: dict | None = None):
+                 help: str = "", train_overrides: dict | None = None,
+                 task_overrides: dict | None = None):
         object.__setattr__(self, "name", name)
         object.__setattr__(self, "learner", learner)
         object.__setattr__(self, "overrides", MappingProxyType(dict(overrides or {})))
         object.__setattr__(self, "help", help)
         object.__setattr__(self, "train_overrides",
                            MappingProxyType(dict(train_overrides or {})))
+        object.__setattr__(self, "task_overrides", MappingProxyType(
+            {t: MappingProxyType(dict(v)) for t, v in (task_overrides or {}).items()}))
 
     @property
     def config_cls(self) -> type:

@@ -12,10 +12,11 @@ has K atom logits), same greedy target actions, same straight-through policy ste
 * Policy: ascends the expected value sum_k p_k z_k (spec §3.3).
 * Rewards: raw by default (a fixed support needs a stationary scale, spec §3.4);
   ``reward_norm=buffer`` standardises and uses [-300, 300].
-* Support: ``v_min``/``v_max`` = None (default) picks spec §3.4's per-task support, resolved
-  from the `EnvSpec` (the learner's only view of the task; the three tasks have distinct
-  dims): Co-Comm [-800, 0], Rover-Tower [-400, 1000], Co-TC [-200, 400]. Setting both fields
-  gives any other support (required for other tasks).
+* Support: ``algo=mad3pg`` sets ``v_min``/``v_max`` per task (its registry entry's task
+  presets, `TASK_SUPPORTS`): the discounted-return range of the task's per-step rewards,
+  Co-Comm [-290, 0], Rover-Tower [-240, 590], Co-TC [-160, 110]. Both None is the support
+  of runs saved before those presets (spec §3.4's [-800, 0], [-400, 1000], [-200, 400],
+  `LEGACY_SUPPORTS`); any other task needs both fields.
 """
 
 from __future__ import annotations
@@ -30,8 +31,31 @@ from c2e_jax.algos import base, maddpg
 from c2e_jax.algos.maddpg import CriticHead, MADDPGConfig
 from c2e_jax.types import EnvSpec
 
-# spec §3.4: raw per-agent rewards, gamma 0.99 (keyed by the task's (obs_dims, action_dims))
-TASK_SUPPORTS = {
+
+def support_from_reward_range(r_lo: float, r_hi: float, gamma: float,
+                              step: float = 10.0) -> tuple[float, float]:
+    """The support of discounted returns for per-step rewards in [r_lo, r_hi]: the
+    infinite-horizon bounds [min(r_lo, 0), max(r_hi, 0)] / (1 - gamma) (a time limit is not
+    terminal, so the critic bootstraps through it), rounded outward to multiples of ``step``."""
+    lo = min(r_lo, 0.0) / (1.0 - gamma)
+    hi = max(r_hi, 0.0) / (1.0 - gamma)
+    return (float(np.floor(lo / step + 1e-9) * step) + 0.0,
+            float(np.ceil(hi / step - 1e-9) * step) + 0.0)
+
+
+# The per-task supports of `algo=mad3pg` (its registry entry's task presets): the per-step
+# reward range of the paper's Table 2 on the task (min over methods of r_avg - r_std, max of
+# r_avg + r_std; our committed cells' 1st-99th percentiles of the per-agent reward lie
+# inside it) as discounted returns at gamma 0.99 (`support_from_reward_range`; the numbers
+# are in docs/decisions.md and a test recomputes them from experiments.paper_values).
+TASK_REWARD_RANGES = {"co_comm": (-2.88, -0.16), "rover_tower": (-2.33, 5.81),
+                      "co_tc": (-1.52, 1.03)}
+TASK_SUPPORTS = {t: support_from_reward_range(lo, hi, 0.99)
+                 for t, (lo, hi) in TASK_REWARD_RANGES.items()}
+# The supports before the presets existed (spec §3.4: [-800, 0], [-400, 1000], [-200, 400]),
+# keyed by the task's (obs_dims, action_dims): used only for v_min = v_max = None, i.e. to
+# rebuild runs saved before 2026-12-23 exactly as they ran.
+LEGACY_SUPPORTS = {
     ((3, 11), (3, 5)): ("co_comm", -800.0, 0.0),
     ((13,) * 4 + (8,) * 4, (5,) * 8): ("rover_tower", -400.0, 1000.0),
     ((86,) * 6 + (84,) * 2, (5,) * 8): ("co_tc", -200.0, 400.0),
@@ -76,8 +100,10 @@ MAD3PGConfig.FIELD_HELP = {
     "reward_norm": "none = raw rewards (MAD3PG default, fixed support); buffer = whole-buffer "
                    "standardisation with support [-300, 300]",
     "num_atoms": "number K of atoms of the categorical critic (C51 / D4PG: 51)",
-    "v_min": "lowest atom (None: by task, Co-Comm -800, Rover-Tower -400, Co-TC -200)",
-    "v_max": "highest atom (None: by task, Co-Comm 0, Rover-Tower 1000, Co-TC 400)",
+    "v_min": "lowest atom (algo=mad3pg sets it by task: Co-Comm -290, Rover-Tower -240, "
+             "Co-TC -160; None = the older supports of spec 3.4)",
+    "v_max": "highest atom (algo=mad3pg sets it by task: Co-Comm 0, Rover-Tower 590, "
+             "Co-TC 110; None = the older supports of spec 3.4)",
 }
 
 
@@ -89,12 +115,12 @@ def support_bounds(cfg: MAD3PGConfig, spec: EnvSpec) -> tuple[float, float]:
     if cfg.reward_norm == "buffer":
         return STANDARDISED_SUPPORT
     key = (spec.obs_dims, spec.action_dims)
-    if key not in TASK_SUPPORTS:
+    if key not in LEGACY_SUPPORTS:
         raise ValueError(
-            f"MAD3PGConfig.v_min / MAD3PGConfig.v_max: no default support for a task with "
-            f"obs_dims {spec.obs_dims} and action_dims {spec.action_dims} (known: co_comm, "
-            "rover_tower, co_tc); set algo.v_min= and algo.v_max=")
-    return TASK_SUPPORTS[key][1:]
+            f"MAD3PGConfig.v_min / MAD3PGConfig.v_max: no support given for a task with "
+            f"obs_dims {spec.obs_dims} and action_dims {spec.action_dims} (algo=mad3pg sets "
+            "one for co_comm, rover_tower and co_tc); set algo.v_min= and algo.v_max=")
+    return LEGACY_SUPPORTS[key][1:]
 
 
 def atoms(cfg: MAD3PGConfig, spec: EnvSpec, dtype=jnp.float32) -> jax.Array:
@@ -195,8 +221,11 @@ def _algos() -> dict:
     from c2e_jax.algos import Algo
 
     return {"mad3pg": Algo("mad3pg", LEARNER, {},
-                           "MAD3PG = MADDPG with a categorical (C51) critic: 51 atoms, support "
-                           "by task (docs/decisions.md), raw rewards")}
+                           "MAD3PG = MADDPG with a categorical (C51) critic: 51 atoms, a "
+                           "support by task from its reward range (docs/decisions.md), raw "
+                           "rewards",
+                           task_overrides={t: {"v_min": lo, "v_max": hi}
+                                           for t, (lo, hi) in TASK_SUPPORTS.items()})}
 
 
 ALGOS = _algos()

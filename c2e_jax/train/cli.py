@@ -303,6 +303,10 @@ def parse_args(argv: list[str], base: TrainConfig | None = None) -> TrainConfig:
         for k, v in entry.train_overrides.items():  # the preset's schedule, unless given
             top.setdefault(k, v)
         algo_over, sweep = _parse_learner_keys(kv, entry)
+        task = top.get("env", TrainConfig.env)
+        for k, v in entry.task_overrides.get(task, {}).items():  # per-task preset values
+            if k not in sweep:
+                algo_over.setdefault(k, v)
         top["algo_overrides"] = tuple(sorted(algo_over.items()))
         top["sweep"] = tuple(sweep.items())
         cfg = TrainConfig(**top)
