@@ -151,9 +151,9 @@ def _program(env, learner, lcfg, spec: EnvSpec, E: int, C: int, spu: int, nup: i
         keys = jax.vmap(jax.random.PRNGKey)(seed_values)                  # [R, 2]
         init_keys, run_keys = jax.vmap(lambda k: jax.random.split(k))(keys).transpose(1, 0, 2)
         if hps is None:
-            ls = jax.vmap(lambda k: learner.init(k, lcfg, spec))(init_keys)
+            ls = over_runs(lambda k: learner.init(k, lcfg, spec), R)(init_keys)
         else:
-            ls = jax.vmap(lambda k, h: learner.init(k, lcfg, spec, h))(init_keys, hps)
+            ls = over_runs(lambda k, h: learner.init(k, lcfg, spec, h), R)(init_keys, hps)
         buf = jax.vmap(lambda _: replay.init(C, N, D))(jnp.arange(R))
         runs = RunState(learner=ls, buffer=buf, key=run_keys)
         z = jnp.zeros((), jnp.int32)
@@ -211,11 +211,11 @@ def _program(env, learner, lcfg, spec: EnvSpec, E: int, C: int, spu: int, nup: i
     # ------------------------------------------------------------------ the chunk
     def iteration(carry, _):
         runs, t, upd = carry
-        runs, obs, es = jax.vmap(reset_envs)(runs)
+        runs, obs, es = over_runs(reset_envs, R)(runs)
 
         def step(c, _):
             runs, obs, es, t, upd, msum, mcnt = c
-            runs, obs, es, rew = jax.vmap(env_step, in_axes=(0, 0, 0, None))(
+            runs, obs, es, rew = over_runs(env_step, R, (0, 0, 0, None))(
                 runs, obs, es, t)                                        # rew [R, E, N]
             t = t + E
             do = (jnp.minimum(t, C) >= B) & (t % spu < E)
@@ -223,7 +223,7 @@ def _program(env, learner, lcfg, spec: EnvSpec, E: int, C: int, spu: int, nup: i
             # only the (small) learner state and keys pass through the cond; the buffer is
             # a read-only operand, so the branch never copies it
             def yes(lk):
-                return jax.vmap(update_cycle, in_axes=(0, 0, 0, None))(
+                return over_runs(update_cycle, R, (0, 0, 0, None))(
                     lk[0], lk[1], runs.buffer, jnp.minimum(t, C))
 
             def no(lk):
@@ -254,6 +254,24 @@ def _program(env, learner, lcfg, spec: EnvSpec, E: int, C: int, spu: int, nup: i
 
     run_chunk = jax.jit(run_chunk_fn, static_argnums=1, donate_argnums=0)
     return init_jit, run_chunk
+
+
+def over_runs(f, R: int, in_axes=0):
+    """``jax.vmap(f, in_axes)`` over the run axis of R runs; for a single run, ``f`` on the
+    arguments without their size-1 run axis, the axis put back on the outputs. (XLA:CPU
+    compiles some reductions over a vmapped size-1 axis badly: MADDPG's batch-norm backward,
+    a reduction over the batch of a product, ran 25x slower at R = 1 than unbatched or at
+    R = 2.)"""
+    if R > 1:
+        return jax.vmap(f, in_axes=in_axes)
+
+    def single(*args):
+        axes = in_axes if isinstance(in_axes, tuple) else (in_axes,) * len(args)
+        args = [jax.tree.map(lambda x: x[0], a) if ax == 0 else a
+                for a, ax in zip(args, axes, strict=True)]
+        return jax.tree.map(lambda x: x[None], f(*args))
+
+    return single
 
 
 def tree_finite(tree) -> jax.Array:
