@@ -15,3 +15,22 @@ if os.environ.get("C2E_TEST_XLA_OPT", "0") != "default":
     flags = os.environ.get("XLA_FLAGS", "")
     if "xla_backend_optimization_level" not in flags:
         os.environ["XLA_FLAGS"] = f"{flags} --xla_backend_optimization_level=0".strip()
+
+
+import jax  # noqa: E402  (after XLA_FLAGS is set)
+import pytest  # noqa: E402
+
+
+@pytest.fixture
+def x64():
+    """float64 inside one test (a context, not a global config flip: the other modules keep
+    float32); a module opts in with ``pytestmark = pytest.mark.usefixtures("x64")``."""
+    with jax.enable_x64(True):
+        yield
+
+
+@pytest.fixture(scope="module")
+def x64_module():
+    """float64 for a whole module (its module-scoped fixtures included)."""
+    with jax.enable_x64(True):
+        yield

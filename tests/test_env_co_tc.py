@@ -11,10 +11,7 @@ import envs_jax
 NOOP = jnp.zeros((8,), jnp.int32)
 
 
-@pytest.fixture(autouse=True)
-def x64():
-    with jax.enable_x64(True):
-        yield
+pytestmark = pytest.mark.usefixtures("x64")  # float64 in this module (tests/conftest.py)
 
 
 @pytest.fixture(scope="module")

@@ -8,11 +8,7 @@ import pytest
 import envs_jax
 from envs_jax import core
 
-
-@pytest.fixture(autouse=True)
-def x64():
-    with jax.enable_x64(True):
-        yield
+pytestmark = pytest.mark.usefixtures("x64")  # float64 in this module (tests/conftest.py)
 
 
 def test_co_comm_listener_velocity_sequence():

@@ -7,11 +7,7 @@ import pytest
 
 import envs_jax
 
-
-@pytest.fixture(autouse=True)
-def x64():
-    with jax.enable_x64(True):
-        yield
+pytestmark = pytest.mark.usefixtures("x64")  # float64 in this module (tests/conftest.py)
 
 
 def _state(env, q_pair0, perm=(2, 0, 3, 1), goals=(5, 5, 0, 1)):

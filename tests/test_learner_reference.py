@@ -98,11 +98,9 @@ CRITIC_COUNT, ACTOR_COUNT, STEP = 6, 3, 11
 
 
 @pytest.fixture(scope="module", autouse=True)
-def x64():
-    """float64 for this module only (a context, not a global config flip: other modules keep
-    float32 when pytest collects them together)."""
-    with jax.enable_x64(True):
-        yield
+def x64(x64_module):
+    """float64 for this module only (tests/conftest.py's module-scoped context)."""
+    yield
 
 
 # ----------------------------------------------------------------------------- inputs

@@ -2,7 +2,7 @@
 
 `C2EConfig` is a frozen dataclass: structural choices (sizes, ensemble size, target mode)
 are compile-time constants, while the continuous hyperparameters in it only provide the
-*defaults* of `c2e_jax.learner.HParams`, the traced pytree that lives in the learner state
+*defaults* of `c2e_jax.algos.c2e.learner.HParams`, the traced pytree that lives in the learner state
 (so one compiled program can sweep e.g. the learning rate or the dropout with `jax.vmap`).
 
 Defaults follow the paper's Table 1 (actor [128, 128], encoder [128], critic linear 128,

@@ -2,8 +2,8 @@
 
 Usage from other JAX code::
 
-    from c2e_jax.config import C2EConfig
-    from c2e_jax.learner import init, update_step, act, default_hparams
+    from c2e_jax.algos.c2e.config import C2EConfig
+    from c2e_jax.algos.c2e.learner import init, update_step, act, default_hparams
     cfg = C2EConfig()                                   # paper Table 1 + MAAC defaults
     state = init(jax.random.key(0), cfg, env_spec)      # LearnerState pytree
     state, metrics = jax.jit(update_step)(state, batch, key)   # batch: c2e_jax.types.Batch
