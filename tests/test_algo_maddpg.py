@@ -150,7 +150,7 @@ def test_update_matches_float64_reference():
     """TD target, critic loss and step, the straight-through policy gradient (as softmax
     Jacobian x dL/da at the one-hot; checked both through the update and at the
     `policy_objective` seam), clips, Adam, running statistics and Polyak targets, against
-    `algo_probes.reference_update` (float64, rtol 1e-9: see tests/test_learner_reference.py
+    `algo_probes.reference_update` (float64, rtol 1e-9: see tests/test_algo_c2e_reference.py
     for why rounding stays ~1e-14 here)."""
     with jax.enable_x64(True):
         _check_reference()
