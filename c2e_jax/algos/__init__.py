@@ -21,7 +21,7 @@ from types import MappingProxyType
 from c2e_jax.algos.base import Learner
 
 # modules that define ALGOS entries, in the order `--help` lists them
-MODULES = ("c2e", "maac", "value", "maddpg", "mad3pg")
+MODULES = ("c2e", "maac", "value", "maddpg", "maddpg_mpt", "mad3pg")
 
 
 @dataclasses.dataclass(frozen=True)

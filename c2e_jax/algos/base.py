@@ -20,6 +20,9 @@ Shapes: N agents, B samples, D = max obs dim (observations zero-padded), A = max
 * ``default_hparams(cfg) -> hparams``: the sweepable leaves from the config's defaults.
 * ``update_flops(cfg, spec, batch) -> dict`` (optional): analytic matmul FLOPs of one update
   (key "total"), for the benchmarks' fraction of the machine's peak.
+* ``batches(cfg, spec) -> (k, replace)`` (optional): how many batches one update takes and
+  whether each is drawn with replacement; with k > 1 or ``replace=False`` the batch passed to
+  ``update_step`` carries a leading axis [k] on every field.
 
 `config_cls` is the algorithm's frozen config dataclass (validated on construction; every
 field is settable from the command line as ``algo.<field>=value``); `sweepable_fields` are the
@@ -52,6 +55,11 @@ class Learner:
     metric_names: tuple[str, ...]
     description: str = ""
     update_flops: Callable[..., dict] | None = None  # (cfg, spec, batch) -> {"total": ...}
+    # (cfg, spec) -> (k, replace): with k > 1 or replace=False the trainer passes
+    # `update_step` k independent batches stacked on a leading axis [k, B, ...], each drawn
+    # with or without replacement (maddpg-pytorch: one fresh batch per agent, no repeats);
+    # None = one batch drawn with replacement
+    batches: Callable[..., tuple[int, bool]] | None = None
 
     def make_config(self, **fields):
         """The algorithm's config with `fields` set (its own validation errors propagate)."""

@@ -148,14 +148,27 @@ def grow(buf: ReplayBuffer, capacity: int, transitions_written) -> ReplayBuffer:
                        next_obs=pad(buf.next_obs), ptr=jnp.array(buf.size, jnp.int32, copy=True))
 
 
+def sample_indices(buf: ReplayBuffer, key: jax.Array, batch_size: int, replace: bool = True):
+    """[B] int32 rows of a uniform sample of the filled entries: with replacement (MAAC's
+    `utils/buffer.py`), or without (maddpg-pytorch's ``np.random.choice(..., replace=False)``:
+    the B filled rows with the largest of C uniform scores; needs size >= B)."""
+    if replace:
+        return jax.random.randint(key, (batch_size,), 0, jnp.maximum(buf.size, 1))
+    capacity = buf.rewards.shape[0]
+    scores = jnp.where(jnp.arange(capacity) < buf.size,
+                       jax.random.uniform(key, (capacity,)), -1.0)
+    return jax.lax.top_k(scores, batch_size)[1].astype(jnp.int32)
+
+
 def sample(buf: ReplayBuffer, key: jax.Array, batch_size: int,
-           stats: RewardStats | None = None) -> Batch:
-    """Uniform sample with replacement over the filled entries (MAAC `utils/buffer.py`).
+           stats: RewardStats | None = None, replace: bool = True) -> Batch:
+    """Uniform sample over the filled entries, with replacement by default (MAAC
+    `utils/buffer.py`; `sample_indices`).
 
     Returns a `Batch` with obs [B, N, D], raw rewards and the buffer's reward statistics
     (`stats` = precomputed `reward_stats(buf)`, reused over one update cycle).
     """
-    idx = jax.random.randint(key, (batch_size,), 0, jnp.maximum(buf.size, 1))
+    idx = sample_indices(buf, key, batch_size, replace)
     st = reward_stats(buf) if stats is None else stats
     return Batch(
         obs=buf.obs[idx],

@@ -196,7 +196,11 @@ def _program(env, learner, lcfg, spec: EnvSpec, E: int, C: int, spu: int, nup: i
         def one(carry, _):
             ls, key = carry
             key, kb, ku = jax.random.split(key, 3)
-            batch = replay.sample(buf, kb, B, stats)
+            if n_batches == 1 and replace:
+                batch = replay.sample(buf, kb, B, stats)
+            else:  # k batches on a leading axis (learner.batches)
+                batch = jax.vmap(lambda k: replay.sample(buf, k, B, stats, replace))(
+                    jax.random.split(kb, n_batches))
             ls, m = learner.update_step(ls, batch, ku)
             vals = [jnp.asarray(m[n], jnp.float32) if n in m else jnp.float32(jnp.nan)
                     for n in metric_names]
@@ -207,6 +211,7 @@ def _program(env, learner, lcfg, spec: EnvSpec, E: int, C: int, spu: int, nup: i
 
     metric_names = tuple(learner.metric_names)
     n_metrics = len(metric_names)
+    n_batches, replace = learner.batches(lcfg, spec) if learner.batches else (1, True)
 
     # ------------------------------------------------------------------ the chunk
     def iteration(carry, _):
