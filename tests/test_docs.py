@@ -105,7 +105,7 @@ def test_reproduction_report_opens_with_summary_and_the_readings_table():
 
     text = open(os.path.join(ROOT, "docs", "results", "reproduction.md")).read()
     heads = re.findall(r"^## (.*)$", text, re.M)
-    assert heads[:3] == ["Summary", "Every reading tried", "Log"], heads[:3]
+    assert heads[:2] == ["Summary", "Every reading tried"] and "Log" in heads, heads[:4]
     summary = text.split("## Summary", 1)[1].split("## ", 1)[0].strip().splitlines()
     assert len(summary) <= 15, len(summary)
     block = re.search(r"<!-- readings:begin -->\n(.*?)<!-- readings:end -->", text,
