@@ -64,6 +64,7 @@ READINGS: list[tuple[str, str, int, str]] = [
     ("4x rate, w/o CL", "utd25_5seeds_co_comm/c2e_no_cl_spu25", 0, "1t"),
     ("8.3x rate (Algorithm 1's)", "utd12_co_comm/c2e_w01_spu12", 0, "1v"),
     ("8.3x rate, mean target", "utd12_co_comm/c2e_average_spu12", 0, "1v"),
+    ("InfoNCE over 256 samples (c2e_fast)", "cb256_co_comm/c2e_cb256", 0, "1x"),
     ("5,000 episodes", "co_comm_5000/c2e", 0, "1l"),
     ("Rover-Tower, the default", "campaign_cpu_rover_tower/rover_tower/c2e", 0, "4"),
     ("Rover-Tower, 5,000 episodes", "rover_tower_5000/c2e", 0, "4"),

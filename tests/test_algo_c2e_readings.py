@@ -200,3 +200,13 @@ def test_explicit_weight_preset_is_the_default_today():
     """``c2e_cw01`` pins weight 0.1, which ``c2e`` resolves to since the 2026-12-14 switch."""
     a, b = (parse_args([*TINY, f"algo={x}"]).learner_config() for x in ("c2e", "c2e_cw01"))
     assert a == b and a.contrastive_weight == pytest.approx(0.1)
+
+
+def test_c2e_fast_is_c2e_with_infonce_over_256_samples():
+    """``c2e_fast`` (docs/results/cb256_co_comm): the default reading with the InfoNCE
+    anchors, positives and negatives limited to the first 256 samples of each batch."""
+    import dataclasses
+
+    base, fast = (parse_args([f"algo={a}"]).learner_config() for a in ("c2e", "c2e_fast"))
+    assert fast.contrastive_batch == 256 and base.contrastive_batch is None
+    assert dataclasses.replace(fast, contrastive_batch=None) == base

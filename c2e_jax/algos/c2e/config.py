@@ -59,6 +59,8 @@ VARIANTS: dict[str, dict] = {
     # 4x MAAC's update rate (a trainer preset) with Table 3's mean target and a 256-sample
     # InfoNCE batch: the best reading at equal episodes on Co-Comm (reproduction.md 1t)
     "high_rate": {"target_mode": "mean", "contrastive_batch": 256},
+    # InfoNCE over the first 256 samples of each batch: the CPU way to run C2E-MARL
+    "fast": {"contrastive_batch": 256},
 }
 
 
