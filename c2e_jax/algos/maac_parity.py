@@ -317,15 +317,7 @@ def _group(key: str) -> str:
     """``critic/critic_encoders.0.enc_fc1.weight`` -> ``critic/critic_encoders``;
     ``policy1/fc2.bias`` -> ``policy1/fc2``."""
     net, _, rest = key.partition("/")
-    parts = rest.split(".")
-    head = parts[0] if net.startswith(("critic", "target_critic")) else ".".join(parts[:1])
-    return f"{net}/{head}"
-
-
-def _errors(ours: np.ndarray, ref: np.ndarray) -> tuple[float, float]:
-    d = np.abs(np.asarray(ours, np.float64) - np.asarray(ref, np.float64))
-    rel = d / np.maximum(np.abs(np.asarray(ref, np.float64)), 1e-12)
-    return (float(d.max()) if d.size else 0.0, float(rel.max()) if d.size else 0.0)
+    return f"{net}/{rest.split('.')[0]}"
 
 
 def _compare(rows: list, file: str, step: int, stage: str, pairs: dict, kind: str) -> None:
@@ -336,10 +328,12 @@ def _compare(rows: list, file: str, step: int, stage: str, pairs: dict, kind: st
     for g, items in groups.items():
         ab, rl, ok, n = 0.0, 0.0, True, 0
         for ours, ref in items:
-            a, r = _errors(ours, ref)
-            ab, rl, n = max(ab, a), max(rl, r), n + int(np.size(ref))
             refa = np.abs(np.asarray(ref, np.float64))
             d = np.abs(np.asarray(ours, np.float64) - np.asarray(ref, np.float64))
+            if d.size:
+                ab = max(ab, float(d.max()))
+                rl = max(rl, float((d / np.maximum(refa, 1e-12)).max()))
+            n += int(np.size(ref))
             if kind == "param":
                 ok &= bool(np.all(d <= PARAM_ATOL))
             elif kind == "grad":
@@ -382,6 +376,14 @@ def _derived_targets(data: dict, k: int, prev: dict, tau: float) -> dict:
     return {key: prev[key] * keep + online[_online_name(key)] * rate for key in prev}
 
 
+def _target_params(state, entries) -> dict:
+    """Our target parameters under MAAC's target names (``target_critic/...``,
+    ``target_policy{i}/...``; the inverse of `_online_name`)."""
+    return {re.sub(r"^(critic|policy)", r"target_\1", key): v
+            for key, v in to_torch(target_trees(state), entries).items()
+            if "running_" not in key}
+
+
 def _online_name(target_key: str) -> str:
     """``target_critic/x`` -> ``critic/x``; ``target_policy3/x`` -> ``policy3/x``."""
     return re.sub(r"^target_(critic|policy)", r"\1", target_key)
@@ -421,20 +423,14 @@ def _check_dtype(data: dict, man: dict, name: str, cfg, dtype, update=None) -> l
     rows: list[Check] = []
     n = spec.num_agents
     # previous targets in MAAC's names (for trimmed files): the initial online parameters
-    prev_t = {("target_critic/" + key[len("critic/"):] if key.startswith("critic/") else
-               re.sub(r"^policy(\d+)/", r"target_policy\1/", key)): v
-              for key, v in to_torch(target_trees(state), entries).items()
-              if "running_" not in key}
+    prev_t = _target_params(state, entries)
     k = 0
     while f"step{k}/batch/obs0" in data:
         batch = _cast(batch_of(data, k, spec), dtype)
         draws = _cast(draws_from_actions(data, k, cfg, spec), dtype)
         state, metrics, internals = step(state, batch, draws)
         ours = to_torch(state_trees(state), entries)
-        ours_t = {("target_critic/" + key[len("critic/"):] if key.startswith("critic/") else
-                   re.sub(r"^policy(\d+)/", r"target_policy\1/", key)): v
-                  for key, v in to_torch(target_trees(state), entries).items()
-                  if "running_" not in key}
+        ours_t = _target_params(state, entries)
         # ---- parameters and the policies' running statistics, stage by stage
         for stage, prefix in (("after_critic", "critic/"), ("after_policy", "policy")):
             ref = _stage_ref(data, k, stage, prefix)
