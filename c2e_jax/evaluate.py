@@ -48,7 +48,7 @@ def load_run(run_dir: str, step: int = -1):
     cfg = load_run_config(run_dir, "run", pin_capacity=True)
     cap = ck.saved_capacity(run_dir, step)  # the capacity of that checkpoint's program
     if cap is not None:
-        cfg = dataclasses.replace(cfg, buffer_capacity=cap)
+        cfg = dataclasses.replace(cfg, buffer_capacity=cap, buffer_episodes=0)
     tr = make_train(cfg)
     fp = ck.fingerprint(cfg.to_dict(), json.loads(json.dumps(dataclasses.asdict(tr.lcfg))),
                         tr.spec)
@@ -58,24 +58,28 @@ def load_run(run_dir: str, step: int = -1):
 
 
 def rollout(env, learner, lstate, key, episodes: int, explore: bool) -> dict:
-    """Play `episodes` episodes in parallel with `learner.act`; returns the trace
+    """Play `episodes` episodes in parallel with the learner's policy (`base.act_step`, a
+    recurrent one from its initial memory); returns the trace
     {"obs": [T, E, N, D] (observed before acting), "actions": int32 [T, E, N],
     "rewards": [T, E, N], "states": env states [T, E, ...] (before each step)}. Call it
     under `jax.jit`: outputs the caller drops are never computed."""
     import jax
 
+    from c2e_jax.algos import base
+
     T = int(env.episode_length)
     kr, ks = jax.random.split(key)
     obs, es = jax.vmap(env.reset)(jax.random.split(kr, episodes))
+    memory = base.initial_memory(learner, lstate, (episodes,))
 
     def step(c, k):
-        obs, es = c
+        obs, es, memory = c
         ka, ke = jax.random.split(k)
-        a = learner.act(lstate, obs, ka, explore, T_EVAL)
+        a, memory = base.act_step(learner, lstate, obs, memory, ka, explore, T_EVAL)
         obs2, es2, rew, _d, _i = jax.vmap(env.step)(jax.random.split(ke, episodes), es, a)
-        return (obs2, es2), {"obs": obs, "actions": a, "rewards": rew, "states": es}
+        return (obs2, es2, memory), {"obs": obs, "actions": a, "rewards": rew, "states": es}
 
-    _, trace = jax.lax.scan(step, (obs, es), jax.random.split(ks, T))
+    _, trace = jax.lax.scan(step, (obs, es, memory), jax.random.split(ks, T))
     return trace
 
 

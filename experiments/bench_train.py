@@ -58,6 +58,8 @@ VARIANTS = {
     "K1": ["algo=c2e_no_en_cl", "seeds=1"],
     "K5.seeds5": ["algo=c2e", "seeds=5"],
     **{b: [f"algo={b}", "seeds=1"] for b in BASELINES},
+    # pymarl's recurrent value learners (agent=rnn, episode replay); not in the default set
+    **{p: [f"algo={p}", "seeds=1"] for p in ("iql_pymarl", "vdn_pymarl", "qmix_pymarl")},
     "K5.seeds4": ["algo=c2e", "seeds=4", "devices=1"],
     "K5.devices4": ["algo=c2e", "seeds=4", "devices=4"],
 }
@@ -101,6 +103,8 @@ def bench_variant(task: str, variant: str, extra=(), reps: int = 2) -> dict:
     # iterations per chunk: T*E*n >= 600 transitions; warm-up chunks (the first compiles)
     # run until the buffer holds a batch, then one chunk is timed
     n = max(1, -(-600 // (T * E)))
+    # transitions after which every cycle runs: B of them, or B whole episodes (+1 iteration)
+    warm_t = (-(-B // E) + 1) * E * T if cfg.learner.takes_episodes(lcfg) else B
     tr = make_train(cfg)
     state = tr.init()
     t0 = time.perf_counter()
@@ -109,7 +113,7 @@ def bench_variant(task: str, variant: str, extra=(), reps: int = 2) -> dict:
         state, logs = tr.run_chunk(state, n)
         jax.block_until_ready(state)
         warm += 1
-        if int(state.t) >= B:  # every cycle of the next chunk runs
+        if int(state.t) >= warm_t:  # every cycle of the next chunk runs
             break
     compile_s = time.perf_counter() - t0
     walls = []
@@ -125,7 +129,9 @@ def bench_variant(task: str, variant: str, extra=(), reps: int = 2) -> dict:
     out = {"s_per_episode": wall / episodes, "updates_per_episode": updates / episodes,
            "warmup_s": compile_s}
     if tr.learner.update_flops is not None:
-        flops = tr.learner.update_flops(tr.lcfg, tr.spec, B)["total"] * updates * cfg.num_runs
+        samples = B * cfg.T if tr.learner.takes_episodes(tr.lcfg) else B  # episodes x steps
+        flops = (tr.learner.update_flops(tr.lcfg, tr.spec, samples)["total"] * updates
+                 * cfg.num_runs)
         out["achieved_gflops"] = flops / wall / 1e9
     _log(f"{task} {variant}: {out['s_per_episode']:.3f} s/episode ({updates} updates, "
          f"{episodes} episodes, {cfg.num_runs} seeds, {wall:.1f} s; warm-up {compile_s:.0f} s)")

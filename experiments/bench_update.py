@@ -98,6 +98,9 @@ def compile_update(name: str, task: str, batch_size: int = BATCH, **cfg_fields):
     defaults for ``task`` (its per-task presets applied, e.g. MAD3PG's support)."""
     entry = algos.get(registry_name(name))
     spec = TASKS[task]
+    if entry.learner.takes_episodes(entry.config()):
+        raise ValueError(f"bench_update: {name} replays whole episodes (its batch has a time "
+                         "axis); time it with experiments.bench_train instead")
     cfg = entry.config(**{**entry.task_overrides.get(task, {}), **cfg_fields})
     learner = entry.learner
     state = learner.init(jax.random.key(0), cfg, spec)

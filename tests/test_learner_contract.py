@@ -48,7 +48,7 @@ def tiny_argv(algo: str, learner, *extra: str) -> list[str]:
     names = set(learner_fields(learner.config_cls))
     small = {**BUDGETS["smoke"]["learner"], **INTERVALS}
     sizes = [f"algo.{k}={v}" for k, v in small.items() if k in names]
-    return [*TINY, f"algo={algo}", *sizes, *extra]
+    return [*TINY, f"algo={algo}", *sizes, *EXTRA.get(algo, ()), *extra]
 
 
 @pytest.fixture
@@ -62,6 +62,12 @@ def fake_registered(monkeypatch):
 
 CASES = [pytest.param(representative(lr), id=lr.name) for lr in algos.learners()]
 CASES.append(pytest.param(FAKE_NAME, id="fake"))
+# a second reading of one learner: pymarl's recurrent agent on whole episodes (batch 4 of
+# the 10-step episodes; the resume case's 12-episode buffer wraps, so the sampler skips the
+# block being overwritten)
+CASES.append(pytest.param("qmix_pymarl", id="qmix_pymarl"))
+EXTRA = {"qmix_pymarl": ["algo.batch_size=4", "algo.rnn_hidden=16"]}
+RESUME_EXTRA = {"qmix_pymarl": ["buffer_episodes=12"]}
 
 
 @pytest.fixture
@@ -87,7 +93,8 @@ def test_vmapped_equals_single_and_same_seed_is_bitwise(contract_algo):
 def test_resume_is_exact_and_the_run_evaluates(contract_algo, tmp_path):
     algo, learner = contract_algo
     s = trainer_checks.check_resume_exact(
-        tiny_argv(algo, learner, "seeds=2", "episodes=36"), tmp_path, stop_after=2)
+        tiny_argv(algo, learner, "seeds=2", "episodes=36", *RESUME_EXTRA.get(algo, ())),
+        tmp_path, stop_after=2)
     assert int(s.updates) > 0
     trainer_checks.run_dir_files_ok(tmp_path / "full")
     trainer_checks.check_evaluates(tmp_path / "full")

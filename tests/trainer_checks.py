@@ -55,8 +55,10 @@ def unequal_leaves(a, b) -> list[str]:
 def first_update_iteration(cfg) -> int:
     """0-based index of the first outer iteration in which an update cycle runs."""
     lcfg = cfg.learner_config()
+    episodes = cfg.learner.takes_episodes(lcfg)  # then batch_size counts whole episodes
     ts = schedule(cfg.num_iterations * cfg.T * cfg.n_envs, cfg.n_envs, lcfg.batch_size,
-                  cfg.steps_per_update, cfg.num_updates, cfg.capacity)
+                  cfg.steps_per_update, cfg.num_updates, cfg.capacity,
+                  episode_length=cfg.T if episodes else None)
     assert ts, "the config never updates"
     return (ts[0] - 1) // (cfg.T * cfg.n_envs)
 

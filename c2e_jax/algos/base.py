@@ -23,6 +23,15 @@ Shapes: N agents, B samples, D = max obs dim (observations zero-padded), A = max
 * ``batches(cfg, spec) -> (k, replace)`` (optional): how many batches one update takes and
   whether each is drawn with replacement; with k > 1 or ``replace=False`` the batch passed to
   ``update_step`` carries a leading axis [k] on every field.
+* ``episodes(cfg) -> bool`` (optional): True when ``update_step`` takes B whole episodes
+  instead of B transitions: every per-sample field of the batch is then [B, T, ...] (the
+  run's T steps in order; obs [B, T, N, D], actions / rewards [B, T, N]), and ``batch_size``
+  counts episodes (`c2e_jax.train.replay.sample_episodes`).
+* ``initial_memory(state, lead) -> memory`` (optional): the memory a recurrent policy starts
+  each episode with, leaves [*lead, N, ...], or None when this config keeps none. A learner
+  with memory acts through ``act_memory(state, obs, memory, key, explore, t) -> (actions,
+  memory)``; `act_step` calls the right one, and the trainer and `c2e_jax.evaluate` reset
+  the memory at every episode start.
 
 `config_cls` is the algorithm's frozen config dataclass (validated on construction; every
 field is settable from the command line as ``algo.<field>=value``); `sweepable_fields` are the
@@ -63,10 +72,35 @@ class Learner:
     # with or without replacement (maddpg-pytorch: one fresh batch per agent, no repeats);
     # None = one batch drawn with replacement
     batches: Callable[..., tuple[int, bool]] | None = None
+    # (cfg) -> True: update_step takes whole episodes [B, T, ...] (None = transitions)
+    episodes: Callable[..., bool] | None = None
+    # (state, lead) -> memory pytree or None; with memory, act_memory(state, obs, memory, key,
+    # explore, t) -> (actions, memory) acts (recurrent policies)
+    initial_memory: Callable[..., Any] | None = None
+    act_memory: Callable[..., Any] | None = None
 
     def make_config(self, **fields):
         """The algorithm's config with `fields` set (its own validation errors propagate)."""
         return self.config_cls(**fields)
+
+    def takes_episodes(self, cfg) -> bool:
+        """Whether `update_step` takes whole episodes [B, T, ...] under config ``cfg``."""
+        return bool(self.episodes is not None and self.episodes(cfg))
+
+
+def initial_memory(learner: Learner, state, lead: tuple[int, ...]):
+    """The memory ``learner``'s policy starts an episode with (leaves [*lead, N, ...]), or
+    None for a memoryless policy."""
+    return None if learner.initial_memory is None else learner.initial_memory(state, lead)
+
+
+def act_step(learner: Learner, state, obs, memory, key, explore: bool, t):
+    """One policy step of any learner: (actions int32 [..., N], memory after the step).
+    ``memory`` is what `initial_memory` (or the previous step) gave: None for memoryless
+    learners, which then act through ``learner.act``."""
+    if memory is None:
+        return learner.act(state, obs, key, explore, t), None
+    return learner.act_memory(state, obs, memory, key, explore, t)
 
 
 # ----------------------------------------------------------------------------- config checks
@@ -143,19 +177,24 @@ def hparams_from_config(hparams_cls, cfg, fields, rules, overrides: dict, where:
 # ----------------------------------------------------------------------------- arguments
 
 
-def check_batch(batch, spec: EnvSpec, min_size: int = 1) -> int:
+def check_batch(batch, spec: EnvSpec, min_size: int = 1, episodes: bool = False) -> int:
     """Raise a one-line TypeError / ValueError unless ``batch`` is a `Batch` of this task's
     shapes (obs / next_obs [B, N, D], actions / rewards / dones [B, N], reward_mean /
-    reward_std [N]) with B >= ``min_size`` (2 for learners with batch statistics). Returns B."""
+    reward_std [N]; with ``episodes`` every per-sample field has a time axis after B, obs
+    [B, T, N, D]) with B >= ``min_size`` (2 for learners with batch statistics). Returns B."""
     if not isinstance(batch, Batch):
         raise TypeError(f"update_step: batch must be a c2e_jax.types.Batch, got "
                         f"{type(batch).__name__}")
     n, d = spec.num_agents, spec.max_obs_dim
-    if batch.obs.ndim != 3 or batch.obs.shape[1:] != (n, d):
-        raise ValueError(f"update_step: batch.obs must be [B, {n}, {d}], got {batch.obs.shape}")
-    b = batch.obs.shape[0]
-    expected = {"actions": (b, n), "rewards": (b, n), "next_obs": (b, n, d), "dones": (b, n),
-                "reward_mean": (n,), "reward_std": (n,)}
+    lead_names = "[B, T, " if episodes else "[B, "
+    lead_dims = 2 if episodes else 1
+    if batch.obs.ndim != lead_dims + 2 or batch.obs.shape[lead_dims:] != (n, d):
+        raise ValueError(f"update_step: batch.obs must be {lead_names}{n}, {d}], got "
+                         f"{batch.obs.shape}")
+    lead = tuple(batch.obs.shape[:lead_dims])
+    b = lead[0]
+    expected = {"actions": lead + (n,), "rewards": lead + (n,), "next_obs": lead + (n, d),
+                "dones": lead + (n,), "reward_mean": (n,), "reward_std": (n,)}
     for name, shape in expected.items():
         got = getattr(batch, name).shape
         if tuple(got) != shape:

@@ -116,6 +116,63 @@ class QNetwork(nn.Module):
         return out.reshape(n, b, a, p)
 
 
+class GRUCell(nn.Module):
+    """PyTorch's ``nn.GRUCell`` (pymarl's agent), gates in torch's order r, z, n:
+
+    r = sigmoid(W_ir x + b_ir + W_hr h + b_hr), z = sigmoid(W_iz x + b_iz + W_hz h + b_hz),
+    n = tanh(W_in x + b_in + r * (W_hn h + b_hn)), h' = (1 - z) * n + z * h.
+
+    x [..., F], h [..., H] -> h' [..., H]; parameters ``ih`` (kernel [F, 3H]) and ``hh``
+    (kernel [H, 3H]), each with a bias [3H] (torch's weight_ih / weight_hh transposed).
+    """
+
+    features: int
+
+    @nn.compact
+    def __call__(self, h: jax.Array, x: jax.Array) -> jax.Array:
+        gi = Linear(3 * self.features, name="ih")(x)
+        gh = Linear(3 * self.features, name="hh")(h)
+        i_r, i_z, i_n = jnp.split(gi, 3, axis=-1)
+        h_r, h_z, h_n = jnp.split(gh, 3, axis=-1)
+        r = jax.nn.sigmoid(i_r + h_r)
+        z = jax.nn.sigmoid(i_z + h_z)
+        n = jnp.tanh(i_n + r * h_n)
+        return (1.0 - z) * n + z * h
+
+
+class RecurrentQNetwork(nn.Module):
+    """pymarl's recurrent agent (baselines spec §9.2), one network shared by all agents:
+    x_i = [o_i zero-padded to D ; onehot_A(a_i^{t-1}) (zeros at t = 0; with ``last_action``) ;
+    onehot_N(i)] -> Linear(H), ReLU -> GRUCell(H) -> Linear(A x P).
+
+    One step for every agent: obs [N, B, D], prev_action int32 [N, B] (-1 = none, the
+    episode start), h [N, B, H] -> (values [N, B, A, P], h' [N, B, H]). PyTorch's default
+    init throughout (`torch_init`: every layer's fan-in is D + A + N or H, so the GRU gets
+    torch's U(+-1/sqrt(H))).
+    """
+
+    spec: EnvSpec
+    hidden: int = 64
+    num_particles: int = 1
+    last_action: bool = True
+
+    @nn.compact
+    def __call__(self, obs: jax.Array, prev_action: jax.Array, h: jax.Array):
+        n, d, a = self.spec.num_agents, self.spec.max_obs_dim, self.spec.max_action_dim
+        chex.assert_shape(obs, (n, None, d))
+        b = obs.shape[1]
+        chex.assert_shape(prev_action, (n, b))
+        chex.assert_shape(h, (n, b, self.hidden))
+        parts = [obs]
+        if self.last_action:
+            parts.append(jax.nn.one_hot(prev_action, a, dtype=obs.dtype))
+        parts.append(jnp.broadcast_to(jnp.eye(n, dtype=obs.dtype)[:, None, :], (n, b, n)))
+        x = jax.nn.relu(Linear(self.hidden, name="fc1")(jnp.concatenate(parts, axis=-1)))
+        h = GRUCell(self.hidden, name="gru")(h.astype(x.dtype), x)
+        out = Linear(a * self.num_particles, name="out")(h)
+        return out.reshape(n, b, a, self.num_particles), h
+
+
 def num_inputs(spec: EnvSpec, share_params: bool) -> int:
     """Input width of the first layer: D + N shared (with the agent ID), D otherwise."""
     return spec.max_obs_dim + (spec.num_agents if share_params else 0)

@@ -342,11 +342,15 @@ def validate(cfg: TrainConfig) -> None:
     for name in positive:
         if getattr(cfg, name) < 1:
             raise ConfigError(f"{name}={getattr(cfg, name)}: must be >= 1")
-    for name in ("episodes", "episode_length", "buffer_capacity"):
+    for name in ("episodes", "episode_length", "buffer_capacity", "buffer_episodes"):
         if getattr(cfg, name) < 0:
             raise ConfigError(f"{name}={getattr(cfg, name)}: must be >= 1 (or 0 for the preset)")
     if cfg.seed < 0:
         raise ConfigError(f"seed={cfg.seed}: must be >= 0")
+    if cfg.capacity == 0:  # episode replay keeps whole iterations only
+        raise ConfigError(f"buffer_capacity: algo={cfg.algo} replays whole episodes and needs "
+                          f"room for at least one iteration, n_envs x episode_length = "
+                          f"{cfg.n_envs * cfg.T} transitions (buffer_episodes >= {cfg.n_envs})")
     if not 0.0 < cfg.max_memory_fraction <= 1.0:
         raise ConfigError(f"max_memory_fraction={cfg.max_memory_fraction}: must be in (0, 1]")
     if cfg.log not in ("csv", "tensorboard"):

@@ -80,6 +80,10 @@ class TrainConfig:
     buffer_capacity: int = _f(
         0, "replay capacity in joint transitions per seed (0 = task preset; capped at the "
         "number of transitions the run makes)")
+    buffer_episodes: int = _f(
+        0, "replay capacity in whole episodes per seed (pymarl's buffer_size; 0 = use "
+        "buffer_capacity); with episode replay (agent=rnn) the capacity is rounded down to "
+        "whole iterations of n_envs episodes")
     steps_per_update: int = _f(
         100, "transitions between update cycles (MAAC: 100; <= n_envs: a cycle after every "
         "environment step)")
@@ -131,9 +135,19 @@ class TrainConfig:
 
     @property
     def capacity(self) -> int:
-        """Effective replay capacity: preset/requested, capped at the run's transitions."""
-        cap = self.buffer_capacity or self.task["buffer_capacity"]
-        return int(min(cap, self.num_iterations * self.T * self.n_envs))
+        """Effective replay capacity in transitions: ``buffer_episodes`` x T, else the
+        requested or preset ``buffer_capacity``, capped at the run's transitions; for a
+        learner that replays whole episodes, rounded down to whole iterations (a multiple
+        of n_envs x T, `c2e_jax.train.replay.complete_episodes`)."""
+        if self.buffer_episodes:
+            cap = self.buffer_episodes * self.T
+        else:
+            cap = self.buffer_capacity or self.task["buffer_capacity"]
+        cap = int(min(cap, self.num_iterations * self.T * self.n_envs))
+        if self.learner.takes_episodes(self.learner_config()):
+            block = self.n_envs * self.T
+            cap = cap // block * block
+        return cap
 
     @property
     def sweep_points(self) -> list[dict]:

@@ -191,8 +191,8 @@ def _restore(cfg: TrainConfig, tr, fp: dict, env, learner):
     if saved_cap is None or saved_cap == cfg.capacity:
         return ck.restore(cfg.out_dir, tr.abstract_state(), fp, cfg.resume_step,
                           ck.learner_defaults(tr.lcfg))
-    old = make_train(dataclasses.replace(cfg, buffer_capacity=saved_cap), env=env,
-                     learner=learner, devices=list(tr.mesh.devices.flat))
+    old = make_train(dataclasses.replace(cfg, buffer_capacity=saved_cap, buffer_episodes=0),
+                     env=env, learner=learner, devices=list(tr.mesh.devices.flat))
     state, meta, step = ck.restore(cfg.out_dir, old.abstract_state(), fp, cfg.resume_step,
                                    ck.learner_defaults(tr.lcfg))
     t = int(state.t)
@@ -230,7 +230,12 @@ def run_notes(cfg: TrainConfig, platform: str = "cpu") -> list[str]:
                      f"online): the targets nearly copy the online nets at every update; a "
                      f"Polyak rate of {tau} is algo.tau={1 - tau:.6g}")
     bs = int(lcfg.batch_size)
-    if cfg.capacity < bs:
+    if cfg.learner.takes_episodes(lcfg):
+        if cfg.capacity // cfg.T < bs:
+            notes.append(f"no update will run: the replay holds {cfg.capacity // cfg.T} whole "
+                         f"episodes per seed, fewer than algo.batch_size={bs} episodes (raise "
+                         f"episodes= / buffer_episodes= or lower algo.batch_size)")
+    elif cfg.capacity < bs:
         per_iter = cfg.T * cfg.n_envs
         need = -(-bs // per_iter) * cfg.n_envs
         notes.append(f"no update will run: the run makes {cfg.capacity} transitions per seed, "
@@ -554,7 +559,9 @@ def load_run_config(run_dir: str, key: str, pin_capacity: bool = False) -> Train
         print(f"[train] {run_dir}: algo={cfg.algo} resolves differently today ("
               + ", ".join(f"{k} {a!r} then, {b!r} now" for k, (a, b) in drift.items())
               + "); the run keeps its saved values", file=sys.stderr)
-    return dataclasses.replace(cfg, buffer_capacity=capacity) if pin_capacity else cfg
+    if pin_capacity:
+        return dataclasses.replace(cfg, buffer_capacity=capacity, buffer_episodes=0)
+    return cfg
 
 
 def resolve(argv: list[str]) -> tuple[TrainConfig, bool]:

@@ -181,3 +181,70 @@ def sample(buf: ReplayBuffer, key: jax.Array, batch_size: int,
         team_reward_mean=st.team_mean,
         team_reward_std=st.team_std,
     )
+
+
+# ----------------------------------------------------------------------------- whole episodes
+#
+# The trainer writes every outer iteration's E episodes of T steps as one block of E * T rows,
+# step-major (row s * E + e of the block holds env e's step s). With a capacity C that is a
+# multiple of E * T and t transitions written so far, block j holds whole episodes, and one
+# block, the one the running iteration is overwriting, may be incomplete.
+
+
+def complete_episodes(t, capacity: int, n_envs: int, episode_length: int) -> jax.Array:
+    """[] int32: how many whole episodes the buffer holds after ``t`` transitions (t may be
+    traced): every finished iteration's E episodes, at most C / T, less the E of the block the
+    running iteration is overwriting once the buffer has wrapped."""
+    E, T, C = n_envs, episode_length, capacity
+    _check_blocks(C, E, T)
+    t = jnp.asarray(t, jnp.int32)
+    blocks = C // (E * T)
+    done = t // (E * T)                       # finished iterations
+    in_progress = (t % (E * T)) != 0
+    valid = jnp.minimum(done, blocks) - (in_progress & (done >= blocks)).astype(jnp.int32)
+    return (valid * E).astype(jnp.int32)
+
+
+def _check_blocks(C: int, E: int, T: int) -> None:
+    if C % (E * T):
+        raise ValueError(f"replay: episode replay needs a capacity that is a multiple of "
+                         f"n_envs * T = {E * T} transitions, got {C}")
+
+
+def episode_rows(t, key: jax.Array, num: int, capacity: int, n_envs: int,
+                 episode_length: int) -> jax.Array:
+    """int32 [num, T]: buffer rows of ``num`` whole episodes drawn uniformly with replacement
+    from the `complete_episodes` after ``t`` transitions (needs at least one), each in step
+    order. The block being overwritten, if any, is skipped."""
+    E, T, C = n_envs, episode_length, capacity
+    _check_blocks(C, E, T)
+    t = jnp.asarray(t, jnp.int32)
+    n_valid = complete_episodes(t, C, E, T)
+    u = jax.random.randint(key, (num,), 0, jnp.maximum(n_valid, 1))
+    block, env = u // E, u % E
+    blocks = C // (E * T)
+    done = t // (E * T)
+    skip = jnp.where(((t % (E * T)) != 0) & (done >= blocks), done % blocks, blocks)
+    block = block + (block >= skip).astype(jnp.int32)
+    steps = jnp.arange(T, dtype=jnp.int32)
+    return (block[:, None] * (E * T) + steps[None, :] * E + env[:, None]).astype(jnp.int32)
+
+
+def sample_episodes(buf: ReplayBuffer, key: jax.Array, num: int, t, n_envs: int,
+                    episode_length: int, stats: RewardStats | None = None) -> Batch:
+    """``num`` whole episodes (uniform, with replacement, over `complete_episodes`) as a
+    `Batch` with a time axis: obs / next_obs [num, T, N, D], actions / rewards / dones
+    [num, T, N], and the whole-buffer reward statistics (every filled row, as `sample`)."""
+    rows = episode_rows(t, key, num, buf.capacity, n_envs, episode_length)
+    st = reward_stats(buf) if stats is None else stats
+    return Batch(
+        obs=buf.obs[rows],
+        actions=buf.actions[rows],
+        rewards=buf.rewards[rows],
+        next_obs=buf.next_obs[rows],
+        dones=jnp.zeros(buf.actions[rows].shape, jnp.float32),
+        reward_mean=st.mean,
+        reward_std=st.std,
+        team_reward_mean=st.team_mean,
+        team_reward_std=st.team_std,
+    )

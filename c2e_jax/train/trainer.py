@@ -12,6 +12,11 @@ E transitions (with their true next observations), `t += E`, and whenever
 `size >= batch_size and t % steps_per_update < E` run `num_updates` updates (sample a batch,
 `learner.update_step`). E episodes finish per iteration, so episode counts match MAAC's.
 
+Learners that replay whole episodes (`Learner.episodes`) sample B of the buffer's complete
+episodes instead (`replay.sample_episodes`; the warm-up waits for B of them); recurrent
+policies (`Learner.initial_memory`) start every iteration, i.e. every episode, from their
+initial memory and carry it through the T steps.
+
 The schedule counters (`t`, `iteration`, `updates`) are shared by all runs and kept outside
 the vmapped part: the update test is then an unbatched predicate and `lax.cond` stays a real
 branch (a batched predicate would turn into a select that runs the updates on every step).
@@ -29,6 +34,7 @@ import flax.struct
 import jax
 import jax.numpy as jnp
 
+from c2e_jax.algos import base
 from c2e_jax.algos.base import Learner
 from c2e_jax.train import replay, sharding
 from c2e_jax.train.config import TrainConfig
@@ -59,6 +65,7 @@ class StepCarry:
     runs: RunState
     obs: jax.Array            # [R, E, N, D] current observations
     env_state: Any            # [R, E] env states
+    memory: Any               # [R, E, N, ...] the policies' memory (None: memoryless)
     t: jax.Array              # [] int32 transitions per run so far
     updates: jax.Array        # [] int32 gradient updates per run so far
     metric_sum: jax.Array     # [R, M] learner metrics summed over this iteration's updates
@@ -159,6 +166,9 @@ def _program(env, learner, lcfg, spec: EnvSpec, E: int, C: int, spu: int, nup: i
     N, D = spec.num_agents, spec.max_obs_dim
     T = int(env.episode_length)
     B = int(lcfg.batch_size)
+    episodes = learner.takes_episodes(lcfg)
+    if episodes:
+        replay.complete_episodes(0, C, E, T)  # the capacity check (whole iterations)
 
     def init_fn(seed_values, hps) -> TrainState:
         keys = jax.vmap(jax.random.PRNGKey)(seed_values)                  # [R, 2]
@@ -188,28 +198,31 @@ def _program(env, learner, lcfg, spec: EnvSpec, E: int, C: int, spu: int, nup: i
         key, k = jax.random.split(run.key)
         obs, es = jax.vmap(env.reset)(jax.random.split(k, E))            # [E, N, D]
         chex.assert_shape(obs, (E, N, D))
-        return run.replace(key=key), obs, es
+        memory = base.initial_memory(learner, run.learner, (E,))          # episode start
+        return run.replace(key=key), obs, es, memory
 
-    def env_step(run: RunState, obs, es, t):
+    def env_step(run: RunState, obs, es, memory, t):
         key, ka, ks = jax.random.split(run.key, 3)
-        actions = learner.act(run.learner, obs, ka, True, t)             # [E, N]
+        actions, memory = base.act_step(learner, run.learner, obs, memory, ka, True, t)
         chex.assert_shape(actions, (E, N))
         nobs, es, rew, _done, _info = jax.vmap(env.step)(jax.random.split(ks, E), es, actions)
         chex.assert_shape([nobs], (E, N, D))
         chex.assert_shape([rew], (E, N))
         buf = replay.add(run.buffer, obs, actions, rew, nobs)
-        return run.replace(key=key, buffer=buf), nobs, es, rew.astype(jnp.float32)
+        return run.replace(key=key, buffer=buf), nobs, es, memory, rew.astype(jnp.float32)
 
-    def update_cycle(ls, key, buf: replay.ReplayBuffer, filled):
+    def update_cycle(ls, key, buf: replay.ReplayBuffer, t):
         """`num_updates` updates of one run; returns (learner, key, summed metrics [M]).
-        ``filled`` = min(t, C), the fill count every run's buffer shares (unbatched, so the
-        statistics fold's loop bound needs no cross-device agreement)."""
-        stats = replay.reward_stats(buf, filled)
+        ``t`` = transitions so far, which every run's buffer shares (unbatched, so the
+        statistics fold's loop bound, min(t, C), needs no cross-device agreement)."""
+        stats = replay.reward_stats(buf, jnp.minimum(t, C))
 
         def one(carry, _):
             ls, key = carry
             key, kb, ku = jax.random.split(key, 3)
-            if n_batches == 1 and replace:
+            if episodes:  # B whole episodes [B, T, ...]
+                batch = replay.sample_episodes(buf, kb, B, t, E, T, stats)
+            elif n_batches == 1 and replace:
                 batch = replay.sample(buf, kb, B, stats)
             else:  # k batches on a leading axis (learner.batches)
                 batch = jax.vmap(lambda k: replay.sample(buf, k, B, stats, replace))(
@@ -222,6 +235,12 @@ def _program(env, learner, lcfg, spec: EnvSpec, E: int, C: int, spu: int, nup: i
         (ls, key), ms = jax.lax.scan(one, (ls, key), None, length=nup)
         return ls, key, ms.sum(0)
 
+    def ready(t):
+        """The warm-up: B transitions filled, or B complete episodes."""
+        if episodes:
+            return replay.complete_episodes(t, C, E, T) >= B
+        return jnp.minimum(t, C) >= B
+
     metric_names = tuple(learner.metric_names)
     n_metrics = len(metric_names)
     n_batches, replace = learner.batches(lcfg, spec) if learner.batches else (1, True)
@@ -230,19 +249,19 @@ def _program(env, learner, lcfg, spec: EnvSpec, E: int, C: int, spu: int, nup: i
     def iteration(state: TrainState, _):
         """One outer iteration (E episodes) of every run: reset, then T steps of act, env
         step, store and, when the schedule says so, an update cycle; then the logs."""
-        runs, obs, es = over_runs(reset_envs, R)(state.runs)
+        runs, obs, es, memory = over_runs(reset_envs, R)(state.runs)
 
         def step(c: StepCarry, _):
-            runs, obs, es, rew = over_runs(env_step, R, (0, 0, 0, None))(
-                c.runs, c.obs, c.env_state, c.t)                         # rew [R, E, N]
+            runs, obs, es, memory, rew = over_runs(env_step, R, (0, 0, 0, 0, None))(
+                c.runs, c.obs, c.env_state, c.memory, c.t)              # rew [R, E, N]
             t = c.t + E
-            do = (jnp.minimum(t, C) >= B) & (t % spu < E)
+            do = ready(t) & (t % spu < E)
 
             # only the (small) learner state and keys pass through the cond; the buffer is
             # a read-only operand, so the branch never copies it
             def yes(lk):
                 return over_runs(update_cycle, R, (0, 0, 0, None))(
-                    lk[0], lk[1], runs.buffer, jnp.minimum(t, C))
+                    lk[0], lk[1], runs.buffer, t)
 
             def no(lk):
                 return lk[0], lk[1], jnp.zeros((R, n_metrics), jnp.float32)
@@ -250,11 +269,13 @@ def _program(env, learner, lcfg, spec: EnvSpec, E: int, C: int, spu: int, nup: i
             ls, keys, m = jax.lax.cond(do, yes, no, (runs.learner, runs.key))
             runs = runs.replace(learner=ls, key=keys)
             k = jnp.where(do, nup, 0).astype(jnp.int32)
-            return StepCarry(runs=runs, obs=obs, env_state=es, t=t, updates=c.updates + k,
+            return StepCarry(runs=runs, obs=obs, env_state=es, memory=memory, t=t,
+                             updates=c.updates + k,
                              metric_sum=c.metric_sum + m,
                              metric_count=c.metric_count + k), rew
 
-        c0 = StepCarry(runs=runs, obs=obs, env_state=es, t=state.t, updates=state.updates,
+        c0 = StepCarry(runs=runs, obs=obs, env_state=es, memory=memory, t=state.t,
+                       updates=state.updates,
                        metric_sum=jnp.zeros((R, n_metrics), jnp.float32),
                        metric_count=jnp.zeros((), jnp.int32))
         c, rews = jax.lax.scan(step, c0, None, length=T)
@@ -303,13 +324,23 @@ def tree_finite(tree) -> jax.Array:
 
 
 def schedule(total_transitions: int, n_envs: int, batch_size: int, steps_per_update: int,
-             num_updates: int, capacity: int | None = None) -> list[int]:
-    """Python reference of MAAC's schedule: the values of t at which a cycle runs."""
+             num_updates: int, capacity: int | None = None,
+             episode_length: int | None = None) -> list[int]:
+    """Python reference of MAAC's schedule: the values of t at which a cycle runs. With
+    ``episode_length`` (episode replay) ``batch_size`` counts complete episodes."""
     cap = capacity or math.inf
     out = []
     t = 0
     while t + n_envs <= total_transitions:
         t += n_envs
-        if min(t, cap) >= batch_size and t % steps_per_update < n_envs:
+        if episode_length:
+            block = n_envs * episode_length
+            done = t // block
+            n_blocks = cap // block
+            full = min(done, n_blocks) - (1 if t % block and done >= n_blocks else 0)
+            filled = full * n_envs
+        else:
+            filled = min(t, cap)
+        if filled >= batch_size and t % steps_per_update < n_envs:
             out.append(t)
     return out

@@ -35,6 +35,7 @@ HPARAM_RULES = {
 }
 
 OPTIMIZERS = ("adam", "rmsprop")
+AGENTS = ("ff", "rnn")
 TARGET_UPDATES = ("hard", "soft")
 REWARD_NORMS = ("buffer", "none")
 TEAM_REWARDS = ("sum", "mean")
@@ -44,10 +45,18 @@ MMD_REMS = ("R1", "R2", "R0")
 MMD_PARTICLE_BIASES = ("per_particle", "shared")
 
 FIELD_HELP = {
-    "hidden": "hidden widths of the agent Q-network (ReLU MLP; profile H: [128,128])",
+    "agent": "ff: feed-forward agent on transitions (profile H) | rnn: pymarl's GRU agent "
+             "(last action as input, hidden state through the episode) on whole episodes "
+             "(batch_size then counts episodes; presets *_pymarl)",
+    "rnn_hidden": "GRU width H of agent=rnn (pymarl rnn_hidden_dim 64)",
+    "last_action": "agent=rnn: the agent's previous action is an input (pymarl "
+                   "obs_last_action; EPyMARL: off)",
+    "hidden": "hidden widths of the agent Q-network (ReLU MLP; profile H: [128,128]; "
+              "agent=ff only)",
     "share_params": "one Q-network for all agents with the one-hot agent ID (False: one "
                     "network per agent, stacked on an agent axis)",
-    "batch_size": "replay batch size B (transitions) the trainer samples",
+    "batch_size": "replay batch size B the trainer samples: transitions (agent=ff) or whole "
+                  "episodes (agent=rnn; pymarl: 32)",
     "lr": "optimiser step size (profile H: Adam 1e-3)",
     "optimizer": "adam (profile H) | rmsprop (pymarl REF: alpha 0.99, eps 1e-5)",
     "gamma": "discount factor",
@@ -83,14 +92,19 @@ FIELD_HELP = {
 class ValueConfig:
     """Fields shared by IQL, VDN, QMIX and MMD-MIX (profile H defaults).
 
-    Structural (compile-time): hidden, share_params, batch_size, optimizer, grad_clip,
-      double_q, target_update, target_update_interval, reward_norm, team_reward, obs_clip.
+    Structural (compile-time): agent, rnn_hidden, last_action, hidden, share_params,
+      batch_size, optimizer, grad_clip, double_q, target_update, target_update_interval,
+      reward_norm, team_reward, obs_clip. ``agent="rnn"`` (spec §9.2) trains pymarl's GRU
+      agent on ``batch_size`` whole episodes instead of transitions.
     Continuous defaults of `HParams`: lr, gamma, tau, epsilon_start, epsilon_end,
       epsilon_anneal.
     """
 
     METHOD: ClassVar[str] = ""
 
+    agent: str = "ff"
+    rnn_hidden: int = 64
+    last_action: bool = True
     hidden: tuple[int, ...] = (128, 128)
     share_params: bool = True
     batch_size: int = 1024
@@ -114,8 +128,13 @@ class ValueConfig:
         where = type(self).__name__
         base.check_hidden(self, "hidden", where)
         base.check_positive_ints(self, ("batch_size", "target_update_interval",
-                                        "epsilon_anneal"), where)
-        base.check_bools(self, ("share_params", "double_q"), where)
+                                        "epsilon_anneal", "rnn_hidden"), where)
+        base.check_bools(self, ("share_params", "double_q", "last_action"), where)
+        base.check_choice(self, "agent", AGENTS, where)
+        if self.agent == "rnn" and not self.share_params:
+            raise ValueError(f"{where}.share_params=False: agent='rnn' shares one network "
+                             "over the agents (with the agent ID), as pymarl; accepted: "
+                             "share_params=True")
         base.check_choice(self, "optimizer", OPTIMIZERS, where)
         base.check_choice(self, "target_update", TARGET_UPDATES, where)
         base.check_choice(self, "reward_norm", REWARD_NORMS, where)
@@ -144,6 +163,11 @@ class ValueConfig:
     def particles(self) -> int:
         """Values per action and agent: N_p for MMD-MIX, 1 for the scalar methods."""
         return 1
+
+    @property
+    def recurrent(self) -> bool:
+        """pymarl's GRU agent on whole episodes (``agent="rnn"``)."""
+        return self.agent == "rnn"
 
     @property
     def uses_team_reward(self) -> bool:

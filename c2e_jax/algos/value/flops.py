@@ -16,10 +16,19 @@ from c2e_jax.types import EnvSpec
 
 
 def agent_layer_flops(cfg: ValueConfig, spec: EnvSpec, batch: int) -> list[int]:
-    """Forward FLOPs of every layer of the agent net on B x N rows (padded widths)."""
-    widths = ((num_inputs(spec, cfg.share_params),) + tuple(cfg.hidden)
-              + (spec.max_action_dim * cfg.particles,))
+    """Forward FLOPs of every layer of the agent net on B x N rows (padded widths). For
+    ``agent="rnn"`` B counts the unrolled steps (episodes x steps; the bootstrap step of each
+    unroll is not counted) and the layers are fc1, the GRU's input and hidden products and
+    the output layer."""
     rows = batch * spec.num_agents
+    a = spec.max_action_dim
+    if cfg.recurrent:
+        h = cfg.rnn_hidden
+        fan_in = num_inputs(spec, True) + (a if cfg.last_action else 0)
+        return [2 * rows * fan_in * h, 2 * rows * h * 3 * h, 2 * rows * h * 3 * h,
+                2 * rows * h * a * cfg.particles]
+    widths = ((num_inputs(spec, cfg.share_params),) + tuple(cfg.hidden)
+              + (a * cfg.particles,))
     return [2 * rows * i * o for i, o in zip(widths[:-1], widths[1:], strict=True)]
 
 
@@ -42,8 +51,8 @@ def mixer_flops(cfg: ValueConfig, spec: EnvSpec, batch: int) -> tuple[int, int, 
 
 
 def update_flops(cfg: ValueConfig, spec: EnvSpec, batch: int) -> dict:
-    """Matmul FLOPs of one update (counting rule in the module docstring): the parts and
-    "total"."""
+    """Matmul FLOPs of one update (counting rule in the module docstring) on ``batch``
+    samples (transitions; for ``agent="rnn"`` episodes x steps): the parts and "total"."""
     layers = agent_layer_flops(cfg, spec, batch)
     agent = sum(layers)
     on_s, inner, mixing = mixer_flops(cfg, spec, batch)

@@ -46,7 +46,7 @@ from c2e_jax.algos.value.config import (
 )
 from c2e_jax.nets import mixers
 from c2e_jax.nets.common import action_mask
-from c2e_jax.nets.qnet import QNetwork, torch_init
+from c2e_jax.nets.qnet import QNetwork, RecurrentQNetwork, torch_init
 from c2e_jax.types import Batch, EnvSpec
 
 
@@ -94,6 +94,16 @@ class LearnerState:
 
 
 @flax.struct.dataclass
+class AgentMemory:
+    """What ``agent="rnn"`` carries from one step of an episode to the next (leaves
+    [..., N, ...]): ``hidden`` [..., N, H], the GRU state (zeros at the episode start), and
+    ``last_action`` int32 [..., N], the previous action (-1 at the start: a zero one-hot)."""
+
+    hidden: jax.Array
+    last_action: jax.Array
+
+
+@flax.struct.dataclass
 class UpdateDraws:
     """Every random draw of one `update_step` (the seam that lets a test inject them).
 
@@ -109,7 +119,10 @@ class UpdateDraws:
 # ----------------------------------------------------------------------------- modules
 
 
-def make_agent(cfg: ValueConfig, spec: EnvSpec) -> QNetwork:
+def make_agent(cfg: ValueConfig, spec: EnvSpec) -> QNetwork | RecurrentQNetwork:
+    if cfg.recurrent:
+        return RecurrentQNetwork(spec=spec, hidden=cfg.rnn_hidden, num_particles=cfg.particles,
+                                 last_action=cfg.last_action)
     return QNetwork(spec=spec, hidden=tuple(cfg.hidden), num_particles=cfg.particles,
                     share_params=cfg.share_params)
 
@@ -166,7 +179,12 @@ def init(key: jax.Array, cfg: ValueConfig, env_spec: EnvSpec,
 def _init_jit(key: jax.Array, cfg: ValueConfig, spec: EnvSpec, hp: HParams) -> LearnerState:
     n, d = spec.num_agents, spec.max_obs_dim
     agent = make_agent(cfg, spec)
-    shapes = {"agent": jax.eval_shape(agent.init, jax.random.key(0), jnp.zeros((n, 1, d)))}
+    if cfg.recurrent:
+        args = (jnp.zeros((n, 1, d)), jnp.zeros((n, 1), jnp.int32),
+                jnp.zeros((n, 1, cfg.rnn_hidden)))
+    else:
+        args = (jnp.zeros((n, 1, d)),)
+    shapes = {"agent": jax.eval_shape(agent.init, jax.random.key(0), *args)}
     if cfg.has_mixer:
         q0 = jnp.zeros((1, n, cfg.particles))
         s0 = jnp.zeros((1, state_dim(cfg, spec)))
@@ -180,7 +198,7 @@ def _init_jit(key: jax.Array, cfg: ValueConfig, spec: EnvSpec, hp: HParams) -> L
 
 
 def _check_batch(batch: Batch, cfg: ValueConfig, spec: EnvSpec) -> int:
-    b = base.check_batch(batch, spec)
+    b = base.check_batch(batch, spec, episodes=cfg.recurrent)
     if cfg.uses_team_reward and cfg.reward_norm == "buffer" and (
             batch.team_reward_mean is None or batch.team_reward_std is None):
         raise ValueError(f"update_step: {type(cfg).__name__} trains on the standardised team "
@@ -260,6 +278,74 @@ def sample_draws(key: jax.Array, cfg: ValueConfig, dtype=jnp.float32) -> UpdateD
     return UpdateDraws(rem_matrix=losses.rem_matrix(key, cfg.particles, dtype))
 
 
+def transition_values(cfg: ValueConfig, spec: EnvSpec, batch: Batch, dt):
+    """(values_at_obs, values_at_next): params -> the feed-forward agent's values z [N, B, A, P]
+    at the batch's obs and at its next_obs ([B, N, D] transitions)."""
+    agent = make_agent(cfg, spec)
+    obs = jnp.swapaxes(network_obs(batch.obs.astype(dt), cfg), 0, 1)          # [N, B, D]
+    next_obs = jnp.swapaxes(network_obs(batch.next_obs.astype(dt), cfg), 0, 1)
+
+    def at_obs(params):
+        return agent.apply({"params": params["agent"]}, obs)
+
+    def at_next(params):
+        return agent.apply({"params": params["agent"]}, next_obs)
+
+    return at_obs, at_next
+
+
+def unroll(cfg: ValueConfig, spec: EnvSpec, params: dict, obs_seq: jax.Array,
+           prev_actions: jax.Array) -> jax.Array:
+    """The recurrent agent over whole episodes from a zero hidden state (spec §9.2):
+    obs_seq [L, N, B, D], prev_actions int32 [L, N, B] (-1 at the episode start) -> values
+    z [L, N, B, A, P], step by step with the hidden state carried."""
+    agent = make_agent(cfg, spec)
+    _, n, b, _ = obs_seq.shape
+    h0 = jnp.zeros((n, b, cfg.rnn_hidden), obs_seq.dtype)
+
+    def step(h, x):
+        z, h = agent.apply({"params": params["agent"]}, x[0], x[1], h)
+        return h, z
+
+    return jax.lax.scan(step, h0, (obs_seq, prev_actions))[1]
+
+
+def episode_values(cfg: ValueConfig, spec: EnvSpec, batch: Batch, dt):
+    """(values_at_obs, values_at_next): params -> the recurrent agent's values [N, B * T, A,
+    P] at o_t (t = 0..T-1) and at o_{t+1} of B whole episodes ([B, T, ...] batch), in the
+    order of `flatten_episodes`: one unroll over o_0..o_T (o_T = the last step's next_obs,
+    the bootstrap of the time-limit cut) with the previous actions as input."""
+    b, t = batch.actions.shape[:2]
+    obs = network_obs(batch.obs.astype(dt), cfg)                              # [B, T, N, D]
+    last = network_obs(batch.next_obs[:, -1:].astype(dt), cfg)
+    obs_seq = jnp.moveaxis(jnp.concatenate([obs, last], axis=1), 1, 0)        # [T+1, B, N, D]
+    obs_seq = jnp.swapaxes(obs_seq, 1, 2)                                     # [T+1, N, B, D]
+    acts = jnp.moveaxis(batch.actions.astype(jnp.int32), 1, 0)               # [T, B, N]
+    prev = jnp.concatenate([jnp.full((1,) + acts.shape[1:], -1, jnp.int32), acts], axis=0)
+    prev = jnp.swapaxes(prev, 1, 2)                                           # [T+1, N, B]
+
+    def flat(z):  # [T, N, B, A, P] -> [N, B * T, A, P] (episode-major)
+        return jnp.moveaxis(z, 0, 2).reshape(z.shape[1], b * t, *z.shape[3:])
+
+    def at_obs(params):
+        return flat(unroll(cfg, spec, params, obs_seq, prev)[:-1])
+
+    def at_next(params):
+        return flat(unroll(cfg, spec, params, obs_seq, prev)[1:])
+
+    return at_obs, at_next
+
+
+def flatten_episodes(batch: Batch) -> Batch:
+    """A [B, T, ...] episode batch as B * T transitions (episode-major), statistics kept."""
+    def flat(x):
+        return x.reshape((-1,) + x.shape[2:])
+
+    return batch.replace(obs=flat(batch.obs), actions=flat(batch.actions),
+                         rewards=flat(batch.rewards), next_obs=flat(batch.next_obs),
+                         dones=flat(batch.dones))
+
+
 def update_step(state: LearnerState, batch: Batch, key: jax.Array):
     """One gradient step (see the module docstring).
 
@@ -284,11 +370,14 @@ def update_with_draws(state: LearnerState, batch: Batch, draws: UpdateDraws):
     cfg, spec, hp = state.cfg, state.spec, state.hparams
     _check_batch(batch, cfg, spec)
     dt = base.param_dtype(state.params)
-    agent = make_agent(cfg, spec)
     amask = jnp.asarray(action_mask(spec), dt)                              # [N, A]
+    if cfg.recurrent:  # whole episodes [B, T, ...]: the values of the unrolled GRU
+        values_at_obs, values_at_next = episode_values(cfg, spec, batch, dt)
+        batch = flatten_episodes(batch)                                     # [B * T, ...]
+    else:
+        values_at_obs, values_at_next = transition_values(cfg, spec, batch, dt)
     obs_b = network_obs(batch.obs.astype(dt), cfg)                           # [B, N, D]
     next_obs_b = network_obs(batch.next_obs.astype(dt), cfg)
-    obs, next_obs = jnp.swapaxes(obs_b, 0, 1), jnp.swapaxes(next_obs_b, 0, 1)  # [N, B, D]
     actions = batch.actions.T.astype(jnp.int32)                             # [N, B]
     r, done = learning_rewards(batch, cfg)
     r, done = r.astype(dt), done.astype(dt)
@@ -296,12 +385,9 @@ def update_with_draws(state: LearnerState, batch: Batch, draws: UpdateDraws):
     if cfg.has_mixer:
         s, s_next = joint_state(obs_b, cfg, spec), joint_state(next_obs_b, cfg, spec)
 
-    def agent_values(params, x):
-        return agent.apply({"params": params["agent"]}, x)                   # [N, B, A, P]
-
     # ---- target: a*_i from the online net (double-Q), value from the target nets
-    z_next_target = agent_values(state.target_params, next_obs)
-    z_next_online = agent_values(state.params, next_obs) if cfg.double_q else None
+    z_next_target = values_at_next(state.target_params)
+    z_next_online = values_at_next(state.params) if cfg.double_q else None
     a_star = losses.double_q_actions(z_next_online, z_next_target, amask, cfg.double_q,
                                      draws.rem_weights)
     q_star = jnp.swapaxes(losses.take_action(z_next_target, a_star), 0, 1)  # [B, N, P]
@@ -310,7 +396,7 @@ def update_with_draws(state: LearnerState, batch: Batch, draws: UpdateDraws):
 
     # ---- one gradient step on the agent net and the mixer
     def objective(params):
-        q = jnp.swapaxes(losses.take_action(agent_values(params, obs), actions), 0, 1)
+        q = jnp.swapaxes(losses.take_action(values_at_obs(params), actions), 0, 1)
         v = mix(cfg, params, q, s)
         loss, aux = loss_terms(cfg, v, y, draws)
         return loss, (v, aux)
@@ -345,7 +431,54 @@ def act(state: LearnerState, obs: jax.Array, key: jax.Array, explore: bool = Tru
     MMD-MIX) or, with probability epsilon(t) per agent, a uniform valid action.
     """
     base.check_act_args(obs, explore, state.spec)
+    if state.cfg.recurrent:
+        raise ValueError("act: agent='rnn' keeps a memory through the episode; act with "
+                         "act_memory(state, obs, memory, key, explore, t) from "
+                         "initial_memory(state, lead) (c2e_jax.algos.base.act_step)")
     return _act_jit(state, obs, key, explore, jnp.asarray(t, jnp.int32))
+
+
+def initial_memory(state: LearnerState, lead: tuple[int, ...]) -> AgentMemory | None:
+    """The memory of ``agent="rnn"`` at an episode start, leaves [*lead, N, ...] (zero hidden
+    state, no previous action), or None for the feed-forward agent."""
+    cfg, n = state.cfg, state.spec.num_agents
+    if not cfg.recurrent:
+        return None
+    lead = tuple(lead)
+    return AgentMemory(hidden=jnp.zeros(lead + (n, cfg.rnn_hidden),
+                                        base.param_dtype(state.params)),
+                       last_action=jnp.full(lead + (n,), -1, jnp.int32))
+
+
+def act_memory(state: LearnerState, obs: jax.Array, memory: AgentMemory, key: jax.Array,
+               explore: bool = True, t=0):
+    """One step of the recurrent agent (``agent="rnn"``): obs [..., N, D] and the memory
+    (leaves [..., N, ...]) -> (int32 actions [..., N], the memory after the step: the new GRU
+    state and these actions). Epsilon-greedy as `act`."""
+    base.check_act_args(obs, explore, state.spec)
+    if not state.cfg.recurrent:
+        raise ValueError("act_memory: the feed-forward agent keeps no memory; use act")
+    return _act_memory_jit(state, obs, memory, key, explore, jnp.asarray(t, jnp.int32))
+
+
+@functools.partial(jax.jit, static_argnums=4)
+def _act_memory_jit(state: LearnerState, obs, memory: AgentMemory, key, explore: bool, t):
+    spec, cfg, hp = state.spec, state.cfg, state.hparams
+    n, d = spec.num_agents, spec.max_obs_dim
+    lead = obs.shape[:-2]
+    dt = base.param_dtype(state.params)
+    x = jnp.swapaxes(network_obs(obs.astype(dt), cfg).reshape(-1, n, d), 0, 1)  # [N, M, D]
+    h = jnp.swapaxes(memory.hidden.reshape(-1, n, cfg.rnn_hidden), 0, 1)       # [N, M, H]
+    prev = memory.last_action.reshape(-1, n).T                                  # [N, M]
+    z, h = make_agent(cfg, spec).apply({"params": state.params["agent"]}, x, prev, h)
+    amask = jnp.asarray(action_mask(spec))[:, None, :]
+    a = losses.masked_argmax(losses.rem_utilities(z, None), amask).T            # [M, N]
+    if explore:
+        eps = losses.epsilon(t, hp.epsilon_start, hp.epsilon_end, hp.epsilon_anneal)
+        a = losses.epsilon_greedy(key, a, spec.action_dims, eps)
+    a = a.reshape(lead + (n,))
+    hidden = jnp.swapaxes(h, 0, 1).reshape(lead + (n, cfg.rnn_hidden))
+    return a, AgentMemory(hidden=hidden.astype(memory.hidden.dtype), last_action=a)
 
 
 def greedy_actions(state: LearnerState, obs: jax.Array) -> jax.Array:
@@ -394,7 +527,9 @@ def _make_learner(config_cls: type) -> base.Learner:
     return base.Learner(name=name, config_cls=config_cls, init=init, update_step=update_step,
                         act=act, default_hparams=default_hparams,
                         sweepable_fields=SWEEPABLE_FIELDS, metric_names=METRIC_NAMES[name],
-                        description=DESCRIPTIONS[name], update_flops=update_flops)
+                        description=DESCRIPTIONS[name], update_flops=update_flops,
+                        episodes=lambda cfg: cfg.recurrent, initial_memory=initial_memory,
+                        act_memory=act_memory)
 
 
 LEARNERS = {cls.METHOD: _make_learner(cls)
