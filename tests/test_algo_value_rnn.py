@@ -80,7 +80,8 @@ def _buffer_with_ids(t: int, capacity: int):
     return buf
 
 
-@pytest.mark.parametrize("t", [2 * E * T, 2 * E * T + E, 5 * E * T + 2 * E, 6 * E * T])
+@pytest.mark.parametrize("t", [2 * E * T, 2 * E * T + E, 3 * E * T + E, 4 * E * T + 2 * E,
+                               5 * E * T + 2 * E, 6 * E * T])
 def test_episode_rows_are_whole_complete_episodes(t):
     C = 3 * E * T  # three iterations: wraps after the third
     buf = _buffer_with_ids(t, C)

@@ -46,9 +46,9 @@ def tiny_argv(algo: str, learner, *extra: str) -> list[str]:
     """TINY plus the smoke budget's small network sizes and `INTERVALS`, for the fields this
     learner has."""
     names = set(learner_fields(learner.config_cls))
-    small = {**BUDGETS["smoke"]["learner"], **INTERVALS}
+    small = {**BUDGETS["smoke"]["learner"], **INTERVALS, **EXTRA.get(algo, {})}
     sizes = [f"algo.{k}={v}" for k, v in small.items() if k in names]
-    return [*TINY, f"algo={algo}", *sizes, *EXTRA.get(algo, ()), *extra]
+    return [*TINY, f"algo={algo}", *sizes, *extra]
 
 
 @pytest.fixture
@@ -66,7 +66,7 @@ CASES.append(pytest.param(FAKE_NAME, id="fake"))
 # the 10-step episodes; the resume case's 12-episode buffer wraps, so the sampler skips the
 # block being overwritten)
 CASES.append(pytest.param("qmix_pymarl", id="qmix_pymarl"))
-EXTRA = {"qmix_pymarl": ["algo.batch_size=4", "algo.rnn_hidden=16"]}
+EXTRA = {"qmix_pymarl": {"batch_size": 4, "rnn_hidden": 16}}  # learner fields
 RESUME_EXTRA = {"qmix_pymarl": ["buffer_episodes=12"]}
 
 
