@@ -29,13 +29,15 @@ $(BENCHSTAMP): $(STAMP)
 
 install: $(STAMP)
 
+# two pytest workers (pytest-xdist), whole modules per worker so that a module's compiled
+# programs are shared by its tests; --durations lists the slowest tests at the end
 test: $(STAMP)
-	$(VPY) -m pytest tests
+	$(VPY) -m pytest tests -n 2 --dist loadfile --durations=15
 
 # the edit-test loop: the suite without the learning (slow) and end-to-end (e2e) tests
 # (docs/testing.md); make test runs everything
 test-fast: $(STAMP)
-	$(VPY) -m pytest tests -m "not slow and not e2e"
+	$(VPY) -m pytest tests -n 2 --dist loadfile -m "not slow and not e2e"
 
 # the whole suite twice more: at XLA's default optimisation level with its CPU code generation
 # capped at AVX2, then at level 0 (as make test, tests/conftest.py) capped at SSE4.2. Results

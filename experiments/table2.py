@@ -28,6 +28,7 @@ import sys
 
 import numpy as np
 
+from c2e_jax.train import outputs
 from c2e_jax.train.cli import parse_fields, wants_help
 from c2e_jax.train.config import ConfigError
 from experiments import cells as campaign_cells
@@ -206,8 +207,8 @@ def build(campaigns: list[str], out: str, reps: int = REPS, seed: int = 0) -> di
     cells = find_cells(campaigns)
     table = rows(cells, reps, seed)
     poi = poi_rows(cells, reps, seed)
-    tables.write_csv(os.path.join(out, "table2.csv"), table, CSV_COLS)
-    tables.write_csv(os.path.join(out, "poi.csv"), poi, POI_COLS)
+    outputs.write_csv(os.path.join(out, "table2.csv"), table, CSV_COLS)
+    outputs.write_csv(os.path.join(out, "poi.csv"), poi, POI_COLS)
     md = markdown(table, poi, reps)
     md += ("\nRegenerate: `python -m experiments.table2 \"campaigns=[" + ",".join(campaigns)
            + f"]\" out={out}" + (f" reps={reps}" if reps != REPS else "")

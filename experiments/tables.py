@@ -8,6 +8,7 @@ import os
 
 import numpy as np
 
+from c2e_jax.train import outputs
 from experiments import paper_values, stats
 from experiments.cells import CellData, _algo_cells
 
@@ -88,17 +89,6 @@ def _md_method_table(rows: list[dict]) -> list[str]:
     return lines
 
 
-def write_csv(path: str, rows: list[dict], cols: list[str]) -> None:
-    """CSV with the given columns (None -> empty, nan -> nan)."""
-    import csv
-
-    with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=cols, extrasaction="ignore")
-        w.writeheader()
-        for r in rows:
-            w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in cols})
-
-
 def _tex_escape(s: str) -> str:
     for a, b in (("\\", r"\textbackslash{}"), ("&", r"\&"), ("%", r"\%"), ("_", r"\_"),
                  ("#", r"\#"), ("$", r"\$"), ("±", r"$\pm$")):
@@ -131,7 +121,7 @@ def write_tex(path: str, rows: list[dict], cols: list[str], caption: str) -> Non
 def save_table(rep_dir: str, name: str, rows: list[dict], cols: list[str], caption: str,
                tex_cols: list[str] | None = None) -> None:
     """``name.csv`` (all `cols`) and ``name.tex`` (`tex_cols`, default the same)."""
-    write_csv(os.path.join(rep_dir, f"{name}.csv"), rows, cols)
+    outputs.write_csv(os.path.join(rep_dir, f"{name}.csv"), rows, cols)
     write_tex(os.path.join(rep_dir, f"{name}.tex"), rows, tex_cols or cols, caption)
 
 

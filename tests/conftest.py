@@ -46,3 +46,29 @@ def _release_compiled_programs():
     between tests are shared within a module, so this costs little recompilation."""
     yield
     jax.clear_caches()
+
+
+# ----------------------------------------------------------------- the learner contract's fixtures
+
+
+@pytest.fixture
+def fake_registered(monkeypatch):
+    """A fake learner registered under `contract_cases.FAKE_NAME` for the test (the registry
+    restored after)."""
+    import train_fakes
+    from contract_cases import FAKE_NAME
+
+    from c2e_jax import algos
+
+    reg = dict(algos.registry())
+    reg[FAKE_NAME] = algos.Algo(FAKE_NAME, train_fakes.LEARNER, {}, "contract-test fake")
+    monkeypatch.setattr(algos, "_REGISTRY", reg)
+    return train_fakes.LEARNER
+
+
+@pytest.fixture
+def contract_algo(request, fake_registered):
+    """(registry name, learner) of a contract case (parametrised indirectly)."""
+    from c2e_jax import algos
+
+    return request.param, algos.get(request.param).learner

@@ -14,8 +14,6 @@
 
 from __future__ import annotations
 
-import dataclasses
-
 import algo_probes as ap
 import jax
 import jax.numpy as jnp
@@ -24,7 +22,7 @@ import pytest
 import trainer_checks
 
 from c2e_jax import algos
-from c2e_jax.algos import mad3pg, maddpg
+from c2e_jax.algos import base, mad3pg, maddpg
 from c2e_jax.algos.mad3pg import MAD3PGConfig, categorical_projection, support_bounds
 from c2e_jax.nets.mlp import joint_input
 from c2e_jax.types import EnvSpec
@@ -40,7 +38,7 @@ def test_config_defaults_supports_and_validation():
     assert cfg.num_atoms == 51 and cfg.reward_norm == "none" and cfg.v_min is None
     assert (cfg.actor_hidden, cfg.gamma, cfg.tau, cfg.batch_size) == ((128, 128), 0.99, 0.995,
                                                                       1024)
-    assert set(MAD3PGConfig.FIELD_HELP) == {f.name for f in dataclasses.fields(MAD3PGConfig)}
+    assert all(base.field_help(MAD3PGConfig).values())  # every field has its --help line
     # v_min = v_max = None with raw rewards: no support is guessed from the task's shapes
     for spec in TASK_SPECS.values():
         with pytest.raises(ValueError, match=r"no support given for raw rewards"):

@@ -15,8 +15,6 @@
 
 from __future__ import annotations
 
-import dataclasses
-
 import algo_probes as ap
 import flax.linen as nn
 import jax
@@ -27,7 +25,7 @@ import scipy.stats
 import trainer_checks
 
 from c2e_jax import algos
-from c2e_jax.algos import maddpg
+from c2e_jax.algos import base, maddpg
 from c2e_jax.algos.maddpg import (
     SCALAR_HEAD,
     MADDPGConfig,
@@ -55,7 +53,7 @@ def test_config_defaults_validation_and_registry():
     assert (cfg.critic_clip, cfg.policy_clip, cfg.logit_reg, cfg.gumbel_temperature) == (
         0.5, 0.5, 1e-3, 1.0)
     assert cfg.norm_in and cfg.reward_norm == "buffer" and cfg.target_actions == "greedy"
-    assert set(MADDPGConfig.FIELD_HELP) == {f.name for f in dataclasses.fields(MADDPGConfig)}
+    assert all(base.field_help(MADDPGConfig).values())  # every field has its --help line
     for bad, match in ((dict(tau=1.5), r"MADDPGConfig\.tau must be in \[0, 1\]"),
                        (dict(reward_norm="running"), r"MADDPGConfig\.reward_norm .*'buffer'"),
                        (dict(target_actions="soft"), r"MADDPGConfig\.target_actions"),

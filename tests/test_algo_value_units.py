@@ -11,7 +11,6 @@ padded actions would change the numbers).
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 
 import jax
@@ -22,6 +21,7 @@ import scipy.stats
 import value_reference as ref
 
 from c2e_jax import algos
+from c2e_jax.algos import base
 from c2e_jax.algos.value import LEARNERS, IQLConfig, MMDMIXConfig, QMIXConfig, VDNConfig, losses
 from c2e_jax.algos.value import learner as vl
 from c2e_jax.algos.value.flops import update_flops
@@ -106,7 +106,7 @@ def test_defaults_are_profile_h_and_registry():
             10.0, True, "hard", 200)
         assert (c.epsilon_start, c.epsilon_end, c.epsilon_anneal) == (1.0, 0.05, 50_000)
         assert c.share_params and c.reward_norm == "buffer" and c.team_reward == "sum"
-        assert set(cls.FIELD_HELP) == {f.name for f in dataclasses.fields(cls)}
+        assert all(base.field_help(cls).values())  # every field has its --help line
         hash(c)
     q, m = QMIXConfig(), MMDMIXConfig()
     assert (q.mixing_embed, q.hypernet_hidden, q.hypernet_layers, q.state_padded) == (

@@ -82,6 +82,11 @@ def test_help_lists_every_field(capsys):
     for learner in algos.learners():
         for sw in learner.sweepable_fields:
             assert sw in out
+        # every field of every learner config has its one-line help (base.field metadata),
+        # and --help prints it
+        for name, (_tp, _default, help_) in cli.learner_fields(learner.config_cls).items():
+            assert help_, f"{learner.config_cls.__name__}.{name} has no help"
+            assert help_.split()[0] in out
 
 
 def test_presets_and_overrides():

@@ -103,6 +103,20 @@ def act_step(learner: Learner, state, obs, memory, key, explore: bool, t):
     return learner.act_memory(state, obs, memory, key, explore, t)
 
 
+# ----------------------------------------------------------------------------- config fields
+
+
+def field(default, help: str):
+    """A learner-config dataclass field with its one-line ``--help`` text (stored as
+    ``metadata["help"]``, the convention `TrainConfig` uses too; `field_help` reads it)."""
+    return dataclasses.field(default=default, metadata={"help": help})
+
+
+def field_help(config_cls) -> dict[str, str]:
+    """{field: one-line help} of a config dataclass ('' where a field has none)."""
+    return {f.name: f.metadata.get("help", "") for f in dataclasses.fields(config_cls)}
+
+
 # ----------------------------------------------------------------------------- config checks
 
 

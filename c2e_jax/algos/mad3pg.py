@@ -68,10 +68,16 @@ class MAD3PGConfig(MADDPGConfig):
     reward_norm: "none" (raw, default here) or "buffer" (standardised; support [-300, 300]).
     """
 
-    reward_norm: str = "none"
-    num_atoms: int = 51
-    v_min: float | None = None
-    v_max: float | None = None
+    reward_norm: str = base.field(
+        "none", "none = raw rewards (MAD3PG default, fixed support); buffer = whole-buffer "
+        "standardisation with support [-300, 300]")
+    num_atoms: int = base.field(51, "number K of atoms of the categorical critic (C51 / D4PG: 51)")
+    v_min: float | None = base.field(
+        None, "lowest atom (algo=mad3pg sets it by task: Co-Comm -290, Rover-Tower -240, Co-TC "
+        "-160; None: [-300, 300] with reward_norm=buffer, else required)")
+    v_max: float | None = base.field(
+        None, "highest atom (algo=mad3pg sets it by task: Co-Comm 0, Rover-Tower 590, Co-TC 110; "
+        "None: [-300, 300] with reward_norm=buffer, else required)")
 
     def __post_init__(self):
         super().__post_init__()
@@ -87,18 +93,6 @@ class MAD3PGConfig(MADDPGConfig):
             if not self.v_min < self.v_max:
                 raise ValueError(f"{where}.v_min must be < {where}.v_max, got "
                                  f"{self.v_min} and {self.v_max}")
-
-
-MAD3PGConfig.FIELD_HELP = {
-    **maddpg.FIELD_HELP,
-    "reward_norm": "none = raw rewards (MAD3PG default, fixed support); buffer = whole-buffer "
-                   "standardisation with support [-300, 300]",
-    "num_atoms": "number K of atoms of the categorical critic (C51 / D4PG: 51)",
-    "v_min": "lowest atom (algo=mad3pg sets it by task: Co-Comm -290, Rover-Tower -240, "
-             "Co-TC -160; None: [-300, 300] with reward_norm=buffer, else required)",
-    "v_max": "highest atom (algo=mad3pg sets it by task: Co-Comm 0, Rover-Tower 590, "
-             "Co-TC 110; None: [-300, 300] with reward_norm=buffer, else required)",
-}
 
 
 def support_bounds(cfg: MAD3PGConfig, spec: EnvSpec) -> tuple[float, float]:

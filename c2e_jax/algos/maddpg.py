@@ -64,25 +64,6 @@ CONSTANT_RULES = {
     "norm_momentum": (lambda v: 0 < v <= 1, "in (0, 1]"),
 }
 
-FIELD_HELP = {
-    "actor_hidden": "hidden widths of every policy MLP (ReLU; profile H: [128,128])",
-    "critic_hidden": "hidden widths of every critic MLP (ReLU; profile H: [128,128])",
-    "batch_size": "replay batch size B the trainer samples (>= 2: batch statistics)",
-    "norm_in": "affine input BatchNorm on policies and critics (MPT: on; OAI: off)",
-    "reward_norm": "buffer = MAAC/MPT whole-buffer standardisation per agent; none = raw",
-    "target_actions": "greedy = onehot(argmax) of the target policies (MPT); gumbel = a soft "
-                      "Gumbel-softmax sample of them (OAI / TF2M)",
-    "actor_lr": "Adam learning rate of the policies (profile H: 1e-3)",
-    "critic_lr": "Adam learning rate of the critics (profile H: 1e-3)",
-    "gamma": "discount factor (profile H: 0.99)",
-    "tau": "target keep factor: target <- tau target + (1 - tau) online (0.995 = rate 0.005)",
-    "critic_clip": "global gradient-norm clip of each agent's critic (MPT: 0.5)",
-    "policy_clip": "global gradient-norm clip of each agent's policy (MPT: 0.5)",
-    "logit_reg": "weight of the policy-logit regulariser mean(l^2) (MPT: 1e-3)",
-    "gumbel_temperature": "temperature of the straight-through Gumbel-softmax (MPT: 1)",
-    "norm_eps": "BatchNorm epsilon",
-    "norm_momentum": "momentum of the policies' running BatchNorm statistics (PyTorch: 0.1)",
-}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -96,22 +77,35 @@ class MADDPGConfig:
     profile H; MPT with 12 threads: ``num_updates=12``).
     """
 
-    actor_hidden: tuple[int, ...] = (128, 128)
-    critic_hidden: tuple[int, ...] = (128, 128)
-    batch_size: int = 1024
-    norm_in: bool = True
-    reward_norm: str = "buffer"
-    target_actions: str = "greedy"
-    actor_lr: float = 1e-3
-    critic_lr: float = 1e-3
-    gamma: float = 0.99
-    tau: float = 0.995
-    critic_clip: float = 0.5
-    policy_clip: float = 0.5
-    logit_reg: float = 1e-3
-    gumbel_temperature: float = 1.0
-    norm_eps: float = 1e-5
-    norm_momentum: float = 0.1
+    actor_hidden: tuple[int, ...] = base.field(
+        (128, 128), "hidden widths of every policy MLP (ReLU; profile H: [128,128])")
+    critic_hidden: tuple[int, ...] = base.field(
+        (128, 128), "hidden widths of every critic MLP (ReLU; profile H: [128,128])")
+    batch_size: int = base.field(
+        1024, "replay batch size B the trainer samples (>= 2: batch statistics)")
+    norm_in: bool = base.field(
+        True, "affine input BatchNorm on policies and critics (MPT: on; OAI: off)")
+    reward_norm: str = base.field(
+        "buffer", "buffer = MAAC/MPT whole-buffer standardisation per agent; none = raw")
+    target_actions: str = base.field(
+        "greedy", "greedy = onehot(argmax) of the target policies (MPT); gumbel = a soft "
+        "Gumbel-softmax sample of them (OAI / TF2M)")
+    actor_lr: float = base.field(1e-3, "Adam learning rate of the policies (profile H: 1e-3)")
+    critic_lr: float = base.field(1e-3, "Adam learning rate of the critics (profile H: 1e-3)")
+    gamma: float = base.field(0.99, "discount factor (profile H: 0.99)")
+    tau: float = base.field(
+        0.995, "target keep factor: target <- tau target + (1 - tau) online (0.995 = rate 0.005)")
+    critic_clip: float = base.field(
+        0.5, "global gradient-norm clip of each agent's critic (MPT: 0.5)")
+    policy_clip: float = base.field(
+        0.5, "global gradient-norm clip of each agent's policy (MPT: 0.5)")
+    logit_reg: float = base.field(
+        1e-3, "weight of the policy-logit regulariser mean(l^2) (MPT: 1e-3)")
+    gumbel_temperature: float = base.field(
+        1.0, "temperature of the straight-through Gumbel-softmax (MPT: 1)")
+    norm_eps: float = base.field(1e-5, "BatchNorm epsilon")
+    norm_momentum: float = base.field(
+        0.1, "momentum of the policies' running BatchNorm statistics (PyTorch: 0.1)")
 
     def __post_init__(self):
         where = type(self).__name__
@@ -132,7 +126,6 @@ class MADDPGConfig:
         return dataclasses.replace(self, **changes)
 
 
-MADDPGConfig.FIELD_HELP = FIELD_HELP
 MADDPGConfig.ALIASES = {"lr": ("actor_lr", "critic_lr")}
 
 

@@ -121,30 +121,12 @@ def parse_list(key: str, raw: str, tp) -> tuple:
 
 # ------------------------------------------------------------------- learner introspection
 def learner_fields(config_cls) -> dict[str, tuple[Any, Any, str]]:
-    """{name: (type, default, help)} of a learner config class (help from its FIELD_HELP,
-    the field metadata or its docstring)."""
+    """{name: (type, default, help)} of a learner config class (help from the fields'
+    metadata, `c2e_jax.algos.base.field`)."""
     hints = typing.get_type_hints(config_cls)
     default = config_cls()
-    doc = _doc_lines(config_cls.__doc__ or "")
-    extra = getattr(config_cls, "FIELD_HELP", {})
-    out = {}
-    for f in dataclasses.fields(config_cls):
-        help_ = extra.get(f.name) or f.metadata.get("help") or doc.get(f.name, "")
-        out[f.name] = (hints.get(f.name, str), getattr(default, f.name), help_)
-    return out
-
-
-def _doc_lines(doc: str) -> dict[str, str]:
-    """Parse `name: description` lines of a docstring (Google style attribute lists)."""
-    res: dict[str, str] = {}
-    for line in doc.splitlines():
-        line = line.strip()
-        if ":" in line:
-            name, rest = line.split(":", 1)
-            name = name.strip().split(" ")[0]
-            if name.isidentifier() and rest.strip():
-                res.setdefault(name, rest.strip())
-    return res
+    return {f.name: (hints.get(f.name, str), getattr(default, f.name), f.metadata.get("help", ""))
+            for f in dataclasses.fields(config_cls)}
 
 
 # ------------------------------------------------------------------------------ parsing

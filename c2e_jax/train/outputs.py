@@ -61,6 +61,9 @@ def chunk_rows(logs: dict, *, first_iteration: int, n_envs: int, seeds: list[int
 
 
 def write_csv(path: str, rows: list[dict], cols: list[str]) -> None:
+    """CSV with the given columns, written atomically (a temporary file, then a rename): a
+    missing or None value is empty, a float its shortest repr (nan as "nan"). Every CSV the
+    package and `experiments` write goes through here or `append_csv`."""
     tmp = path + ".tmp"
     with open(tmp, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=cols, extrasaction="ignore")
@@ -81,8 +84,8 @@ def append_csv(path: str, rows: list[dict], cols: list[str]) -> None:
 
 
 def _fmt(v):
-    if isinstance(v, float):
-        return "nan" if math.isnan(v) else repr(v)
+    if isinstance(v, float):  # numpy float64 too: its repr would name the type
+        return "nan" if math.isnan(v) else repr(float(v))
     return v
 
 

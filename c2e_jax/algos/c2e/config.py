@@ -27,6 +27,8 @@ from __future__ import annotations
 import dataclasses
 import math
 
+from c2e_jax.algos import base
+
 TARGET_MODES = ("random_min", "min", "mean")
 TARGET_POLICIES = ("target", "online")
 BOOTSTRAP_MODES = ("mask", "resample")
@@ -64,57 +66,6 @@ VARIANTS: dict[str, dict] = {
 }
 
 
-# one-line help of each field for `--help` (the CLI falls back to the class docstring)
-FIELD_HELP = {
-    "actor_lr": "Adam learning rate of the actors (paper: 1e-3)",
-    "critic_lr": "Adam learning rate of the critics and encoders (paper: 1e-3)",
-    "dropout": "dropout probability d_p in the encoders (InfoNCE positives; paper 0.01)",
-    "gamma": "discount factor",
-    "tau": "target keep factor: target <- tau target + (1 - tau) online (paper: 0.995)",
-    "alpha": "entropy temperature = 1 / MAAC's reward_scale (0.01)",
-    "contrastive_weight": "weight of the InfoNCE loss (0 = w/o CL: not compiled; the paper "
-                          "gives none, default 0.1)",
-    "actor_hidden": "hidden units of every actor MLP (leaky ReLU; paper: [128,128])",
-    "encoder_hidden": "width H of the state and state-action encoders and of the attention "
-                      "embedding (the Q head sees 2 H)",
-    "critic_hidden": "width of the Q head's hidden layer (paper: 128)",
-    "attention_heads": "number of attention heads (must divide encoder_hidden; MAAC: 4)",
-    "ensemble_size": "K, critic members per agent (paper: 5; 1 = w/o En)",
-    "num_candidates": "|C|, target members drawn per agent and update for the random min "
-                      "of Eq. 8 (paper: 2)",
-    "target_mode": "target over the K target critics: random_min (Eq. 8) | min (w/ Maxmin) "
-                   "| mean (w/ Average)",
-    "batch_size": "replay batch size B the trainer samples (MAAC: 1024)",
-    "contrastive_batch": "InfoNCE over only the first this many samples of the batch "
-                         "(none = the whole batch; the cost is quadratic in it)",
-    "entropy_in_discount": "true = Eq. 8, y = r + gamma (Q - alpha log pi); false = MAAC, "
-                           "y = r + gamma Q - alpha log pi",
-    "bootstrap_masks": "false skips drawing the bootstrap masks (as bootstrap_prob=1)",
-    "contrastive_temperature": "InfoNCE temperature of Eq. 9",
-    "bootstrap_prob": "Bernoulli probability of the per-member bootstrap masks",
-    "critic_weight_decay": "L2 weight decay inside the critic's Adam (MAAC: 1e-3)",
-    "critic_clip_per_agent": "critic gradient-norm clip = this x N (MAAC: 10 N)",
-    "policy_clip": "per-agent policy gradient-norm clip (MAAC: 0.5)",
-    "attention_reg": "weight of the attention-logit regulariser (MAAC: 1e-3)",
-    "logit_reg": "weight of the policy-logit regulariser (MAAC: 1e-3)",
-    "leaky_slope": "LeakyReLU negative slope",
-    "norm_eps": "epsilon of the input normalisation",
-    "norm_momentum": "momentum of the rollout policies' running input statistics",
-    "scale_shared_grads": "scale the shared critic gradients by 1/N (MAAC)",
-    "target_policy": "a' of the target: 'target' = pi_bar (Algorithm 1, MAAC) | 'online' = pi "
-                     "(Eq. 8)",
-    "bootstrap_mode": "'mask' = Bernoulli masks (Alg. 1 line 14) | 'resample' = each member's "
-                      "batch drawn with replacement (Section 4.2)",
-    "nested_updates": "K actor steps and K Polyak steps per update (Alg. 1 lines 13-18 "
-                      "literally)",
-    "contrastive_key": "InfoNCE positives from the 'online' encoder (2nd dropout mask) | a "
-                       "'momentum' copy psi_bar (Alg. 1 line 1)",
-    "key_tau": "keep factor of the momentum key encoder (contrastive_key=momentum)",
-}
-
-
-def _is_int(v) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -158,110 +109,101 @@ class C2EConfig:
     """
 
     # structure
-    actor_hidden: tuple[int, ...] = (128, 128)
-    encoder_hidden: int = 128
-    critic_hidden: int = 128
-    attention_heads: int = 4
-    ensemble_size: int = 5
-    num_candidates: int = 2
-    target_mode: str = "random_min"
-    batch_size: int = 1024
-    contrastive_batch: int | None = None
-    entropy_in_discount: bool = True
-    bootstrap_masks: bool = True
+    actor_hidden: tuple[int, ...] = base.field(
+        (128, 128), "hidden units of every actor MLP (leaky ReLU; paper: [128,128])")
+    encoder_hidden: int = base.field(
+        128, "width H of the state and state-action encoders and of the attention embedding (the "
+        "Q head sees 2 H)")
+    critic_hidden: int = base.field(128, "width of the Q head's hidden layer (paper: 128)")
+    attention_heads: int = base.field(
+        4, "number of attention heads (must divide encoder_hidden; MAAC: 4)")
+    ensemble_size: int = base.field(5, "K, critic members per agent (paper: 5; 1 = w/o En)")
+    num_candidates: int = base.field(
+        2, "|C|, target members drawn per agent and update for the random min of Eq. 8 (paper: 2)")
+    target_mode: str = base.field(
+        "random_min", "target over the K target critics: random_min (Eq. 8) | min (w/ Maxmin) | "
+        "mean (w/ Average)")
+    batch_size: int = base.field(1024, "replay batch size B the trainer samples (MAAC: 1024)")
+    contrastive_batch: int | None = base.field(
+        None, "InfoNCE over only the first this many samples of the batch (none = the whole "
+        "batch; the cost is quadratic in it)")
+    entropy_in_discount: bool = base.field(
+        True, "true = Eq. 8, y = r + gamma (Q - alpha log pi); false = MAAC, y = r + gamma Q - "
+        "alpha log pi")
+    bootstrap_masks: bool = base.field(
+        True, "false skips drawing the bootstrap masks (as bootstrap_prob=1)")
     # readings of the paper
-    target_policy: str = "target"
-    bootstrap_mode: str = "mask"
-    nested_updates: bool = False
-    contrastive_key: str = "online"
-    key_tau: float = 0.995
+    target_policy: str = base.field(
+        "target", "a' of the target: 'target' = pi_bar (Algorithm 1, MAAC) | 'online' = pi (Eq. "
+        "8)")
+    bootstrap_mode: str = base.field(
+        "mask", "'mask' = Bernoulli masks (Alg. 1 line 14) | 'resample' = each member's batch "
+        "drawn with replacement (Section 4.2)")
+    nested_updates: bool = base.field(
+        False, "K actor steps and K Polyak steps per update (Alg. 1 lines 13-18 literally)")
+    contrastive_key: str = base.field(
+        "online", "InfoNCE positives from the 'online' encoder (2nd dropout mask) | a 'momentum' "
+        "copy psi_bar (Alg. 1 line 1)")
+    key_tau: float = base.field(
+        0.995, "keep factor of the momentum key encoder (contrastive_key=momentum)")
     # continuous defaults of HParams
-    actor_lr: float = 1e-3
-    critic_lr: float = 1e-3
-    dropout: float = 0.01
-    gamma: float = 0.99
-    tau: float = 0.995
-    alpha: float = 0.01
-    contrastive_weight: float = 0.1  # Eq. 9 gives none; docs/decisions.md ("InfoNCE weight")
-    contrastive_temperature: float = 1.0
-    bootstrap_prob: float = 0.5
+    actor_lr: float = base.field(1e-3, "Adam learning rate of the actors (paper: 1e-3)")
+    critic_lr: float = base.field(
+        1e-3, "Adam learning rate of the critics and encoders (paper: 1e-3)")
+    dropout: float = base.field(
+        0.01, "dropout probability d_p in the encoders (InfoNCE positives; paper 0.01)")
+    gamma: float = base.field(0.99, "discount factor")
+    tau: float = base.field(
+        0.995, "target keep factor: target <- tau target + (1 - tau) online (paper: 0.995)")
+    alpha: float = base.field(0.01, "entropy temperature = 1 / MAAC's reward_scale (0.01)")
+    # Eq. 9 gives none; docs/decisions.md ("InfoNCE weight")
+    contrastive_weight: float = base.field(
+        0.1, "weight of the InfoNCE loss (0 = w/o CL: not compiled; the paper gives none, default "
+        "0.1)")
+    contrastive_temperature: float = base.field(1.0, "InfoNCE temperature of Eq. 9")
+    bootstrap_prob: float = base.field(
+        0.5, "Bernoulli probability of the per-member bootstrap masks")
     # MAAC constants
-    critic_weight_decay: float = 1e-3
-    critic_clip_per_agent: float = 10.0
-    policy_clip: float = 0.5
-    attention_reg: float = 1e-3
-    logit_reg: float = 1e-3
-    leaky_slope: float = 0.01
-    norm_eps: float = 1e-5
-    norm_momentum: float = 0.1
-    scale_shared_grads: bool = True
+    critic_weight_decay: float = base.field(
+        1e-3, "L2 weight decay inside the critic's Adam (MAAC: 1e-3)")
+    critic_clip_per_agent: float = base.field(
+        10.0, "critic gradient-norm clip = this x N (MAAC: 10 N)")
+    policy_clip: float = base.field(0.5, "per-agent policy gradient-norm clip (MAAC: 0.5)")
+    attention_reg: float = base.field(
+        1e-3, "weight of the attention-logit regulariser (MAAC: 1e-3)")
+    logit_reg: float = base.field(1e-3, "weight of the policy-logit regulariser (MAAC: 1e-3)")
+    leaky_slope: float = base.field(0.01, "LeakyReLU negative slope")
+    norm_eps: float = base.field(1e-5, "epsilon of the input normalisation")
+    norm_momentum: float = base.field(
+        0.1, "momentum of the rollout policies' running input statistics")
+    scale_shared_grads: bool = base.field(True, "scale the shared critic gradients by 1/N (MAAC)")
 
     def __post_init__(self):
-        object.__setattr__(self, "actor_hidden", tuple(self.actor_hidden))
-        if len(self.actor_hidden) == 0 or not all(
-            _is_int(h) and h > 0 for h in self.actor_hidden
-        ):
-            raise ValueError(
-                f"C2EConfig.actor_hidden must be a non-empty tuple of positive ints, "
-                f"got {self.actor_hidden!r}"
-            )
-        for name in ("encoder_hidden", "critic_hidden", "attention_heads", "ensemble_size",
-                     "num_candidates", "batch_size"):
-            v = getattr(self, name)
-            if not _is_int(v) or v <= 0:
-                raise ValueError(f"C2EConfig.{name} must be a positive int, got {v!r}")
+        where = "C2EConfig"
+        base.check_hidden(self, "actor_hidden", where)
+        base.check_positive_ints(self, ("encoder_hidden", "critic_hidden", "attention_heads",
+                                        "ensemble_size", "num_candidates", "batch_size"), where)
         if self.encoder_hidden % self.attention_heads:
-            raise ValueError(
-                f"C2EConfig.attention_heads ({self.attention_heads}) must divide "
-                f"encoder_hidden ({self.encoder_hidden})"
-            )
-        if self.target_mode not in TARGET_MODES:
-            raise ValueError(
-                f"C2EConfig.target_mode must be one of {TARGET_MODES}, got {self.target_mode!r}"
-            )
+            raise ValueError(f"{where}.attention_heads ({self.attention_heads}) must divide "
+                             f"encoder_hidden ({self.encoder_hidden})")
+        base.check_choice(self, "target_mode", TARGET_MODES, where)
         if self.target_mode == "random_min" and self.num_candidates > self.ensemble_size:
             raise ValueError(
-                f"C2EConfig.num_candidates ({self.num_candidates}) must be <= ensemble_size "
+                f"{where}.num_candidates ({self.num_candidates}) must be <= ensemble_size "
                 f"({self.ensemble_size}); for ensemble_size=1 set num_candidates=1 "
-                "(or use C2EConfig.variant('wo_en'))"
-            )
+                "(or use C2EConfig.variant('wo_en'))")
         if self.contrastive_batch is not None and (
-            not _is_int(self.contrastive_batch) or self.contrastive_batch < 2
-        ):
-            raise ValueError(
-                f"C2EConfig.contrastive_batch must be None or an int >= 2, "
-                f"got {self.contrastive_batch!r}"
-            )
-        for name, choices in (("target_policy", TARGET_POLICIES),
-                              ("bootstrap_mode", BOOTSTRAP_MODES),
-                              ("contrastive_key", CONTRASTIVE_KEYS)):
-            if getattr(self, name) not in choices:
-                raise ValueError(f"C2EConfig.{name} must be one of {choices}, got "
-                                 f"{getattr(self, name)!r}")
-        for name in ("entropy_in_discount", "bootstrap_masks", "scale_shared_grads",
-                     "nested_updates"):
-            if not isinstance(getattr(self, name), bool):
-                raise TypeError(f"C2EConfig.{name} must be a bool, got {getattr(self, name)!r}")
-        for name in ("actor_lr", "critic_lr", "gamma", "tau", "alpha", "contrastive_weight",
-                     "contrastive_temperature", "bootstrap_prob", "dropout",
-                     "critic_weight_decay", "critic_clip_per_agent", "policy_clip",
-                     "attention_reg", "logit_reg", "leaky_slope", "norm_eps", "norm_momentum",
-                     "key_tau"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-                raise ValueError(f"C2EConfig.{name} must be a finite number, got {v!r}")
-            object.__setattr__(self, name, float(v))
-        check_hparam_ranges({f: getattr(self, f) for f in HPARAM_DEFAULT_FIELDS}, "C2EConfig")
-        for name in ("critic_weight_decay", "attention_reg", "logit_reg", "leaky_slope"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"C2EConfig.{name} must be >= 0, got {getattr(self, name)}")
-        for name in ("critic_clip_per_agent", "policy_clip", "norm_eps"):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"C2EConfig.{name} must be > 0, got {getattr(self, name)}")
-        if not 0.0 <= self.key_tau <= 1.0:
-            raise ValueError(f"C2EConfig.key_tau must be in [0, 1], got {self.key_tau}")
-        if not 0.0 < self.norm_momentum <= 1.0:
-            raise ValueError(f"C2EConfig.norm_momentum must be in (0, 1], got {self.norm_momentum}")
+                not base.is_int(self.contrastive_batch) or self.contrastive_batch < 2):
+            raise ValueError(f"{where}.contrastive_batch must be None or an int >= 2, "
+                             f"got {self.contrastive_batch!r}")
+        base.check_choice(self, "target_policy", TARGET_POLICIES, where)
+        base.check_choice(self, "bootstrap_mode", BOOTSTRAP_MODES, where)
+        base.check_choice(self, "contrastive_key", CONTRASTIVE_KEYS, where)
+        base.check_bools(self, ("entropy_in_discount", "bootstrap_masks", "scale_shared_grads",
+                                "nested_updates"), where)
+        base.coerce_finite_floats(self, HPARAM_DEFAULT_FIELDS + tuple(CONSTANT_RULES), where)
+        check_hparam_ranges({f: getattr(self, f) for f in HPARAM_DEFAULT_FIELDS}, where)
+        base.check_ranges({f: getattr(self, f) for f in CONSTANT_RULES}, CONSTANT_RULES, where)
 
     @property
     def reward_scale(self) -> float:
@@ -295,25 +237,35 @@ HPARAM_DEFAULT_FIELDS = ("actor_lr", "critic_lr", "dropout", "gamma", "tau", "al
                          "contrastive_weight", "contrastive_temperature", "bootstrap_prob")
 
 
+HPARAM_RULES = {
+    "actor_lr": (lambda v: v >= 0, ">= 0"),
+    "critic_lr": (lambda v: v >= 0, ">= 0"),
+    "dropout": (lambda v: 0 <= v < 1, "in [0, 1)"),
+    "gamma": (lambda v: 0 <= v <= 1, "in [0, 1]"),
+    "tau": (lambda v: 0 <= v <= 1, "in [0, 1]"),
+    "alpha": (lambda v: v >= 0, ">= 0"),
+    "contrastive_weight": (lambda v: v >= 0, ">= 0"),
+    "contrastive_temperature": (lambda v: v > 0, "> 0"),
+    "bootstrap_prob": (lambda v: 0 < v <= 1, "in (0, 1]"),
+}
+# the fixed (non-swept) numeric fields and their ranges
+CONSTANT_RULES = {
+    "critic_weight_decay": (lambda v: v >= 0, ">= 0"),
+    "attention_reg": (lambda v: v >= 0, ">= 0"),
+    "logit_reg": (lambda v: v >= 0, ">= 0"),
+    "leaky_slope": (lambda v: v >= 0, ">= 0"),
+    "critic_clip_per_agent": (lambda v: v > 0, "> 0"),
+    "policy_clip": (lambda v: v > 0, "> 0"),
+    "norm_eps": (lambda v: v > 0, "> 0"),
+    "key_tau": (lambda v: 0 <= v <= 1, "in [0, 1]"),
+    "norm_momentum": (lambda v: 0 < v <= 1, "in (0, 1]"),
+}
+
+
 def check_hparam_ranges(values: dict, where: str) -> None:
     """Raise ValueError naming the field if a (concrete) hyperparameter is out of range."""
-    rules = {
-        "actor_lr": (lambda v: v >= 0, ">= 0"),
-        "critic_lr": (lambda v: v >= 0, ">= 0"),
-        "dropout": (lambda v: 0 <= v < 1, "in [0, 1)"),
-        "gamma": (lambda v: 0 <= v <= 1, "in [0, 1]"),
-        "tau": (lambda v: 0 <= v <= 1, "in [0, 1]"),
-        "alpha": (lambda v: v >= 0, ">= 0"),
-        "contrastive_weight": (lambda v: v >= 0, ">= 0"),
-        "contrastive_temperature": (lambda v: v > 0, "> 0"),
-        "bootstrap_prob": (lambda v: 0 < v <= 1, "in (0, 1]"),
-    }
-    for name, v in values.items():
-        ok, text = rules[name]
-        if not ok(v):
-            raise ValueError(f"{where}.{name} must be {text}, got {v}")
+    base.check_ranges(values, HPARAM_RULES, where)
 
 
-# `algo.lr=` / `sweep.lr=` set both learning rates; `--help` reads the field help
+# `algo.lr=` / `sweep.lr=` set both learning rates
 C2EConfig.ALIASES = {"lr": ("actor_lr", "critic_lr")}
-C2EConfig.FIELD_HELP = FIELD_HELP

@@ -33,7 +33,7 @@ import optax
 
 from c2e_jax.algos import base
 from c2e_jax.algos.c2e import flops, losses
-from c2e_jax.algos.c2e.config import HPARAM_DEFAULT_FIELDS, C2EConfig, check_hparam_ranges
+from c2e_jax.algos.c2e.config import HPARAM_DEFAULT_FIELDS, HPARAM_RULES, C2EConfig
 from c2e_jax.nets.actor import Actor
 from c2e_jax.nets.attention import (
     CriticMember,
@@ -80,14 +80,8 @@ class HParams:
 def default_hparams(cfg: C2EConfig, **overrides) -> HParams:
     """HParams from the config's continuous defaults, with optional overrides (validated when
     concrete)."""
-    unknown = set(overrides) - set(SWEEPABLE_FIELDS)
-    if unknown:
-        raise ValueError(f"default_hparams: unknown fields {sorted(unknown)}; "
-                         f"accepted: {SWEEPABLE_FIELDS}")
-    vals = {f: overrides.get(f, getattr(cfg, f)) for f in SWEEPABLE_FIELDS}
-    concrete = {k: float(v) for k, v in vals.items() if isinstance(v, int | float)}
-    check_hparam_ranges(concrete, "HParams")
-    return HParams(**{k: jnp.asarray(v, jnp.float32) for k, v in vals.items()})
+    return base.hparams_from_config(HParams, cfg, SWEEPABLE_FIELDS, HPARAM_RULES, overrides,
+                                    "HParams")
 
 
 @flax.struct.dataclass

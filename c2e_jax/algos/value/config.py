@@ -44,48 +44,6 @@ MMD_BANDWIDTHS = ("default", "wide")
 MMD_REMS = ("R1", "R2", "R0")
 MMD_PARTICLE_BIASES = ("per_particle", "shared")
 
-FIELD_HELP = {
-    "agent": "ff: feed-forward agent on transitions (profile H) | rnn: pymarl's GRU agent "
-             "(last action as input, hidden state through the episode) on whole episodes "
-             "(batch_size then counts episodes; presets *_pymarl)",
-    "rnn_hidden": "GRU width H of agent=rnn (pymarl rnn_hidden_dim 64)",
-    "last_action": "agent=rnn: the agent's previous action is an input (pymarl "
-                   "obs_last_action; EPyMARL: off)",
-    "hidden": "hidden widths of the agent Q-network (ReLU MLP; profile H: [128,128]; "
-              "agent=ff only)",
-    "share_params": "one Q-network for all agents with the one-hot agent ID (False: one "
-                    "network per agent, stacked on an agent axis)",
-    "batch_size": "replay batch size B the trainer samples: transitions (agent=ff) or whole "
-                  "episodes (agent=rnn; pymarl: 32)",
-    "lr": "optimiser step size (profile H: Adam 1e-3)",
-    "optimizer": "adam (profile H) | rmsprop (pymarl REF: alpha 0.99, eps 1e-5)",
-    "gamma": "discount factor",
-    "grad_clip": "global gradient-norm clip (pymarl: 10)",
-    "double_q": "target action from the online net, value from the target net (pymarl)",
-    "target_update": "hard (copy every target_update_interval steps) | soft (Polyak, tau)",
-    "target_update_interval": "gradient steps between hard target copies (pymarl: 200)",
-    "tau": "soft target keep factor: target <- tau target + (1 - tau) online (soft only)",
-    "epsilon_start": "epsilon at t = 0 (t = env transitions summed over the parallel envs)",
-    "epsilon_end": "final epsilon (also the 'stochastic' evaluation mode)",
-    "epsilon_anneal": "transitions over which epsilon decays linearly (pymarl 50k; "
-                      "EPyMARL iql 200k)",
-    "reward_norm": "buffer: (r - mean) / std with whole-buffer statistics | none: raw",
-    "obs_clip": "clip observations (and the mixer state) to [-obs_clip, obs_clip] before the "
-                "networks; None = raw, as pymarl (Co-TC shows a collected treasure at -999)",
-    "team_reward": "team reward scalarisation r_tot = sum_i r_i | mean_i r_i",
-    "reward": "IQL reward: individual r_i (default) | team r_tot",
-    "mixing_embed": "mixer embedding E (QMIX mixing_embed_dim 32)",
-    "hypernet_hidden": "hidden width of the W_1 / w_2 hypernetworks (QMIX hypernet_embed 64)",
-    "hypernet_layers": "1 or 2 layers in the W_1 / w_2 hypernetworks (qmix.yaml: 2)",
-    "state_padded": "mixer state = concat of the zero-padded obs (N*D, EPyMARL) instead of "
-                    "the compact concat (sum_i d_i)",
-    "num_particles": "particles N_p per action and agent (MMD-MIX)",
-    "mmd_bandwidths": "default: h in {1..10} | wide: {1..10, 100, 1000}",
-    "mmd_rem": "R1: REM weights for the target's greedy action | R2: random mixture of the "
-               "joint particles | R0: no REM",
-    "mmd_particle_bias": "per_particle: mixer biases b_1^n, b_2^n per particle | shared: "
-                         "QMIX's b_1 and V(s) for all particles",
-}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -102,27 +60,48 @@ class ValueConfig:
 
     METHOD: ClassVar[str] = ""
 
-    agent: str = "ff"
-    rnn_hidden: int = 64
-    last_action: bool = True
-    hidden: tuple[int, ...] = (128, 128)
-    share_params: bool = True
-    batch_size: int = 1024
-    optimizer: str = "adam"
-    grad_clip: float = 10.0
-    double_q: bool = True
-    target_update: str = "hard"
-    target_update_interval: int = 200
-    reward_norm: str = "buffer"
-    team_reward: str = "sum"
-    obs_clip: float | None = None
+    agent: str = base.field(
+        "ff", "ff: feed-forward agent on transitions (profile H) | rnn: pymarl's GRU agent (last "
+        "action as input, hidden state through the episode) on whole episodes (batch_size then "
+        "counts episodes; presets *_pymarl)")
+    rnn_hidden: int = base.field(64, "GRU width H of agent=rnn (pymarl rnn_hidden_dim 64)")
+    last_action: bool = base.field(
+        True, "agent=rnn: the agent's previous action is an input (pymarl obs_last_action; "
+        "EPyMARL: off)")
+    hidden: tuple[int, ...] = base.field(
+        (128, 128), "hidden widths of the agent Q-network (ReLU MLP; profile H: [128,128]; "
+        "agent=ff only)")
+    share_params: bool = base.field(
+        True, "one Q-network for all agents with the one-hot agent ID (False: one network per "
+        "agent, stacked on an agent axis)")
+    batch_size: int = base.field(
+        1024, "replay batch size B the trainer samples: transitions (agent=ff) or whole episodes "
+        "(agent=rnn; pymarl: 32)")
+    optimizer: str = base.field(
+        "adam", "adam (profile H) | rmsprop (pymarl REF: alpha 0.99, eps 1e-5)")
+    grad_clip: float = base.field(10.0, "global gradient-norm clip (pymarl: 10)")
+    double_q: bool = base.field(
+        True, "target action from the online net, value from the target net (pymarl)")
+    target_update: str = base.field(
+        "hard", "hard (copy every target_update_interval steps) | soft (Polyak, tau)")
+    target_update_interval: int = base.field(
+        200, "gradient steps between hard target copies (pymarl: 200)")
+    reward_norm: str = base.field(
+        "buffer", "buffer: (r - mean) / std with whole-buffer statistics | none: raw")
+    team_reward: str = base.field("sum", "team reward scalarisation r_tot = sum_i r_i | mean_i r_i")
+    obs_clip: float | None = base.field(
+        None, "clip observations (and the mixer state) to [-obs_clip, obs_clip] before the "
+        "networks; None = raw, as pymarl (Co-TC shows a collected treasure at -999)")
     # continuous defaults of HParams
-    lr: float = 1e-3
-    gamma: float = 0.99
-    tau: float = 0.995
-    epsilon_start: float = 1.0
-    epsilon_end: float = 0.05
-    epsilon_anneal: int = 50_000
+    lr: float = base.field(1e-3, "optimiser step size (profile H: Adam 1e-3)")
+    gamma: float = base.field(0.99, "discount factor")
+    tau: float = base.field(
+        0.995, "soft target keep factor: target <- tau target + (1 - tau) online (soft only)")
+    epsilon_start: float = base.field(
+        1.0, "epsilon at t = 0 (t = env transitions summed over the parallel envs)")
+    epsilon_end: float = base.field(0.05, "final epsilon (also the 'stochastic' evaluation mode)")
+    epsilon_anneal: int = base.field(
+        50_000, "transitions over which epsilon decays linearly (pymarl 50k; EPyMARL iql 200k)")
 
     def __post_init__(self):
         where = type(self).__name__
@@ -190,7 +169,7 @@ class IQLConfig(ValueConfig):
 
     METHOD: ClassVar[str] = "iql"
 
-    reward: str = "individual"
+    reward: str = base.field("individual", "IQL reward: individual r_i (default) | team r_tot")
 
     def __post_init__(self):
         super().__post_init__()
@@ -219,10 +198,14 @@ class QMIXConfig(ValueConfig):
 
     METHOD: ClassVar[str] = "qmix"
 
-    mixing_embed: int = 32
-    hypernet_hidden: int = 64
-    hypernet_layers: int = 2
-    state_padded: bool = False
+    mixing_embed: int = base.field(32, "mixer embedding E (QMIX mixing_embed_dim 32)")
+    hypernet_hidden: int = base.field(
+        64, "hidden width of the W_1 / w_2 hypernetworks (QMIX hypernet_embed 64)")
+    hypernet_layers: int = base.field(
+        2, "1 or 2 layers in the W_1 / w_2 hypernetworks (qmix.yaml: 2)")
+    state_padded: bool = base.field(
+        False, "mixer state = concat of the zero-padded obs (N*D, EPyMARL) instead of the compact "
+        "concat (sum_i d_i)")
 
     def __post_init__(self):
         super().__post_init__()
@@ -255,10 +238,14 @@ class MMDMIXConfig(QMIXConfig):
 
     METHOD: ClassVar[str] = "mmd_mix"
 
-    num_particles: int = 8
-    mmd_bandwidths: str = "default"
-    mmd_rem: str = "R1"
-    mmd_particle_bias: str = "per_particle"
+    num_particles: int = base.field(8, "particles N_p per action and agent (MMD-MIX)")
+    mmd_bandwidths: str = base.field("default", "default: h in {1..10} | wide: {1..10, 100, 1000}")
+    mmd_rem: str = base.field(
+        "R1", "R1: REM weights for the target's greedy action | R2: random mixture of the joint "
+        "particles | R0: no REM")
+    mmd_particle_bias: str = base.field(
+        "per_particle", "per_particle: mixer biases b_1^n, b_2^n per particle | shared: QMIX's "
+        "b_1 and V(s) for all particles")
 
     def __post_init__(self):
         super().__post_init__()
@@ -276,6 +263,3 @@ class MMDMIXConfig(QMIXConfig):
     def per_particle_bias(self) -> bool:
         return self.mmd_particle_bias == "per_particle"
 
-
-for _cls in (ValueConfig, IQLConfig, VDNConfig, QMIXConfig, MMDMIXConfig):
-    _cls.FIELD_HELP = {f.name: FIELD_HELP[f.name] for f in dataclasses.fields(_cls)}
