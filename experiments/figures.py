@@ -84,16 +84,10 @@ def plot_curves(path: str, groups: dict[str, CellData], title: str, figures: dic
     (label, colour, dash) of every curve drawn."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=SIZES["curves"])
-    drawn = []
-    for i, (label, c) in enumerate(groups.items()):
-        if not c.rows:
-            continue
-        ep, ys = _seed_curves(c)
-        m, lo, hi = stats.curve_band(ys, reps=min(reps, 1000), seed=seed)
-        line, = ax.plot(ep, m, lw=1.5, label=f"{label} (n={ys.shape[0]})",
-                        marker="o" if len(ep) < 10 else None, ms=3, **outputs.line_style(i))
-        ax.fill_between(ep, lo, hi, color=line.get_color(), alpha=0.2, lw=0)
-        drawn.append((label, line.get_color(), line.get_linestyle()))
+    drawn = outputs.draw_curves(
+        ax, {label: _seed_curves(c) if c.rows else None for label, c in groups.items()},
+        band=lambda ys: stats.curve_band(ys, reps=min(reps, 1000), seed=seed),
+        marker_if_short=True)
     ax.set_xlabel(f"{X_EPISODES} (count)")
     ax.set_ylabel(Y_REWARD)
     _finish_single(fig, ax, path, figures, title)

@@ -224,31 +224,53 @@ def line_style(i: int) -> dict:
     return {"color": f"C{i % 10}", "ls": LINE_STYLES[(i // 10) % len(LINE_STYLES)]}
 
 
+def seed_band(ys: np.ndarray):
+    """(mean, mean - std, mean + std) over seeds of curves ys [S, P]: `plot_curves`' band."""
+    m, s = ys.mean(0), ys.std(0)
+    return m, m - s, m + s
+
+
+def draw_curves(ax, groups: dict[str, tuple[np.ndarray, np.ndarray] | None], band=seed_band,
+                marker_if_short: bool = False) -> list[tuple[str, str, str]]:
+    """Draw learning curves on ``ax``: for each label, (episodes [P], values [S, P]) as the
+    band's centre line and its shaded interval (``band``: ys -> (centre, low, high); the mean
+    +- std over seeds by default, a bootstrap CI in the campaign reports), in the i-th
+    `line_style` (a label whose value is None draws nothing but keeps its colour slot);
+    ``marker_if_short`` marks the points of curves under 10 points. The one curve-drawing
+    loop of the run directory's curves.png and of the reports' figures. Returns (label,
+    colour, dash) of every curve drawn."""
+    drawn = []
+    for i, (label, curve_) in enumerate(groups.items()):
+        if curve_ is None:
+            continue
+        ep, ys = curve_
+        m, lo, hi = band(ys)
+        marks = {"marker": "o" if len(ep) < 10 else None, "ms": 3} if marker_if_short else {}
+        line, = ax.plot(ep, m, lw=1.5, label=f"{label} (n={ys.shape[0]})", **marks,
+                        **line_style(i))
+        ax.fill_between(ep, lo, hi, color=line.get_color(), alpha=0.2, lw=0)
+        drawn.append((label, line.get_color(), line.get_linestyle()))
+    return drawn
+
+
 def plot_curves(path: str, groups: dict[str, list[tuple[np.ndarray, np.ndarray]]],
                 title: str = "", smooth_window: int | None = None) -> list[tuple[str, str, str]]:
-    """Learning curves: for each label, mean +- std over its seeds' (episode, reward) curves.
-    Returns (label, colour, dash) of every curve drawn (`line_style`)."""
+    """Learning curves: for each label, mean +- std over its seeds' (episode, reward) curves
+    (truncated to the shortest, lightly smoothed; `draw_curves`). Returns (label, colour,
+    dash) of every curve drawn."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7, 4.2), dpi=110)
-    drawn = []
-    for i, (label, curves) in enumerate(groups.items()):
-        if not curves:
-            continue
-        n = min(len(c[1]) for c in curves)
-        if n == 0:
-            continue
-        ep = curves[0][0][:n]
+    stacked = {}
+    for label, curves in groups.items():
+        n = min((len(c[1]) for c in curves), default=0)
         w = smooth_window or max(1, n // 50)
-        ys = np.stack([smooth(c[1][:n], w) for c in curves])
-        m, s = ys.mean(0), ys.std(0)
-        st = line_style(i)
-        line, = ax.plot(ep, m, label=f"{label} (n={len(curves)})", lw=1.5, **st)
-        ax.fill_between(ep, m - s, m + s, color=line.get_color(), alpha=0.2, lw=0)
-        drawn.append((label, line.get_color(), line.get_linestyle()))
+        stacked[label] = (None if n == 0 else
+                          (curves[0][0][:n], np.stack([smooth(c[1][:n], w) for c in curves])))
+    drawn = draw_curves(ax, stacked)
     ax.set_xlabel("episode")
     ax.set_ylabel("per-step reward (online, mean over agents)")
     ax.set_title(title)
