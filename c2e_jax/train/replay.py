@@ -168,14 +168,20 @@ def sample(buf: ReplayBuffer, key: jax.Array, batch_size: int,
     Returns a `Batch` with obs [B, N, D], raw rewards and the buffer's reward statistics
     (`stats` = precomputed `reward_stats(buf)`, reused over one update cycle).
     """
-    idx = sample_indices(buf, key, batch_size, replace)
+    return gather(buf, sample_indices(buf, key, batch_size, replace), stats)
+
+
+def gather(buf: ReplayBuffer, rows: jax.Array, stats: RewardStats | None = None) -> Batch:
+    """The `Batch` of the buffer's ``rows`` (int32 of any shape [...]: every per-sample field
+    gets that leading shape, e.g. [B] transitions or [B, T] episodes), zero dones, and the
+    whole-buffer reward statistics (`stats` = precomputed `reward_stats(buf)`)."""
     st = reward_stats(buf) if stats is None else stats
     return Batch(
-        obs=buf.obs[idx],
-        actions=buf.actions[idx],
-        rewards=buf.rewards[idx],
-        next_obs=buf.next_obs[idx],
-        dones=jnp.zeros(buf.actions[idx].shape, jnp.float32),
+        obs=buf.obs[rows],
+        actions=buf.actions[rows],
+        rewards=buf.rewards[rows],
+        next_obs=buf.next_obs[rows],
+        dones=jnp.zeros(buf.actions[rows].shape, jnp.float32),
         reward_mean=st.mean,
         reward_std=st.std,
         team_reward_mean=st.team_mean,
@@ -235,16 +241,4 @@ def sample_episodes(buf: ReplayBuffer, key: jax.Array, num: int, t, n_envs: int,
     """``num`` whole episodes (uniform, with replacement, over `complete_episodes`) as a
     `Batch` with a time axis: obs / next_obs [num, T, N, D], actions / rewards / dones
     [num, T, N], and the whole-buffer reward statistics (every filled row, as `sample`)."""
-    rows = episode_rows(t, key, num, buf.capacity, n_envs, episode_length)
-    st = reward_stats(buf) if stats is None else stats
-    return Batch(
-        obs=buf.obs[rows],
-        actions=buf.actions[rows],
-        rewards=buf.rewards[rows],
-        next_obs=buf.next_obs[rows],
-        dones=jnp.zeros(buf.actions[rows].shape, jnp.float32),
-        reward_mean=st.mean,
-        reward_std=st.std,
-        team_reward_mean=st.team_mean,
-        team_reward_std=st.team_std,
-    )
+    return gather(buf, episode_rows(t, key, num, buf.capacity, n_envs, episode_length), stats)
