@@ -11,15 +11,18 @@ import dataclasses
 import flax.struct
 import jax
 
+from envs_jax.base import EnvDims
+
 
 @dataclasses.dataclass(frozen=True)
-class EnvSpec:
+class EnvSpec(EnvDims):
     """Static metadata of a multi-agent task.
 
     Attributes:
       obs_dims: per-agent observation sizes, length N.
       action_dims: per-agent number of discrete actions, length N.
-    Observations are zero-padded to ``max_obs_dim`` and actions to ``max_action_dim``.
+    Observations are zero-padded to ``max_obs_dim`` and actions to ``max_action_dim``
+    (`num_agents`, `max_obs_dim`, `max_action_dim` from `envs_jax.base.EnvDims`).
     """
 
     obs_dims: tuple[int, ...]
@@ -37,18 +40,6 @@ class EnvSpec:
                 raise ValueError(f"EnvSpec.{name} must be positive ints, got {vals}")
         object.__setattr__(self, "obs_dims", tuple(int(v) for v in self.obs_dims))
         object.__setattr__(self, "action_dims", tuple(int(v) for v in self.action_dims))
-
-    @property
-    def num_agents(self) -> int:
-        return len(self.obs_dims)
-
-    @property
-    def max_obs_dim(self) -> int:
-        return max(self.obs_dims)
-
-    @property
-    def max_action_dim(self) -> int:
-        return max(self.action_dims)
 
     @classmethod
     def from_env(cls, env) -> EnvSpec:

@@ -14,12 +14,12 @@ def float_dtype():
 
 
 class EnvDims:
-    """The sizes every env derives from its ``agent_names``, ``obs_dims`` and
-    ``action_dims`` (shared by the particle tasks and `envs_jax.jaxmarl.JaxMARLEnv`)."""
+    """The sizes derived from per-agent ``obs_dims`` and ``action_dims`` (shared by the
+    particle tasks, `envs_jax.jaxmarl.JaxMARLEnv` and the learners' `c2e_jax.types.EnvSpec`)."""
 
     @property
     def num_agents(self) -> int:
-        return len(self.agent_names)
+        return len(self.obs_dims)
 
     @property
     def max_obs_dim(self) -> int:

@@ -29,17 +29,6 @@ from c2e_jax.train.config import ConfigError, TrainConfig
 
 
 # ------------------------------------------------------------------------ memory check
-def available_memory_bytes() -> int:
-    try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-
-
 def replay_memory(cfg: TrainConfig, env) -> dict:
     bpt = replay.bytes_per_transition(env.num_agents, env.max_obs_dim)
     total = bpt * cfg.capacity * cfg.num_runs
@@ -49,7 +38,7 @@ def replay_memory(cfg: TrainConfig, env) -> dict:
 
 def check_memory(cfg: TrainConfig, env) -> dict:
     mem = replay_memory(cfg, env)
-    avail = available_memory_bytes()
+    avail = sharding.host_memory_bytes()
     if mem["total_bytes"] > cfg.max_memory_fraction * avail:
         raise ConfigError(
             f"buffer_capacity={cfg.capacity}: the replay buffers need "
