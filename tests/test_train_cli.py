@@ -146,3 +146,21 @@ def test_sweep_grid_and_config_roundtrip():
     assert trainer.run_seeds(c) == [0, 1] * 4
     back = cli.TrainConfig.from_dict(c.to_dict())
     assert back == c
+
+
+def test_a_replay_too_big_for_memory_is_refused_before_tracing(monkeypatch):
+    """The pre-trace memory check: the buffers' bytes against max_memory_fraction of the
+    host's available memory (patched to 1 GiB here), a one-line error naming the fix."""
+    import envs_jax
+    from c2e_jax.train import driver, sharding
+    from c2e_jax.train.config import ConfigError
+
+    monkeypatch.setattr(sharding, "host_memory_bytes", lambda: 2**30)
+    env = envs_jax.make("co_tc")
+    ok = cli.parse_args(["env=co_tc", "algo=qmix", "episodes=24", "seeds=2"])
+    mem = driver.check_memory(ok, env)  # 2 x 2,400 transitions x 5,568 B: 26 MiB
+    assert mem["total_bytes"] == 2 * 2400 * 5568
+    big = cli.parse_args(["env=co_tc", "algo=qmix", "episodes=2000", "seeds=2"])
+    with pytest.raises(ConfigError, match=r"buffer_capacity=200400: .* lower buffer_capacity "
+                                          r"or seeds"):
+        driver.check_memory(big, env)
