@@ -30,7 +30,7 @@ import pytest
 from c2e_jax import algos
 from c2e_jax.algos import base
 from c2e_jax.algos.value import learner as vl
-from c2e_jax.nets.qnet import GRUCell
+from c2e_jax.nets.qnet import GRUCell, LSTMCell
 from c2e_jax.train import replay
 from c2e_jax.train.cli import parse_args
 from c2e_jax.train.config import ConfigError
@@ -59,6 +59,29 @@ def test_gru_cell_is_torchs_gru_cell():
         z = _sigmoid(gi[:, H:2 * H] + gh[:, H:2 * H])
         n = np.tanh(gi[:, 2 * H:] + r * gh[:, 2 * H:])
         np.testing.assert_allclose(got, (1 - z) * n + z * h, rtol=1e-12, atol=1e-12)
+    finally:
+        jax.config.update("jax_enable_x64", False)
+
+
+def test_lstm_cell_is_torchs_lstm_cell():
+    """c' = f c + i g, h' = o tanh(c') with torch's gate order (i, f, g, o); carry [h ; c]."""
+    jax.config.update("jax_enable_x64", True)
+    try:
+        H, F, B = 5, 3, 4
+        cell = LSTMCell(H)
+        rng = np.random.default_rng(2)
+        x, h, c = rng.normal(size=(B, F)), rng.normal(size=(B, H)), rng.normal(size=(B, H))
+        carry = jnp.asarray(np.concatenate([h, c], -1))
+        params = cell.init(jax.random.key(1), carry, jnp.asarray(x))["params"]
+        params = jax.tree.map(lambda p: jnp.asarray(rng.normal(size=p.shape)), params)
+        got = np.asarray(cell.apply({"params": params}, carry, jnp.asarray(x)))
+        w_ih, b_ih = np.asarray(params["ih"]["kernel"]).T, np.asarray(params["ih"]["bias"])
+        w_hh, b_hh = np.asarray(params["hh"]["kernel"]).T, np.asarray(params["hh"]["bias"])
+        g = x @ w_ih.T + b_ih + h @ w_hh.T + b_hh
+        i, f, gg, o = (g[:, k * H:(k + 1) * H] for k in range(4))
+        c2 = _sigmoid(f) * c + _sigmoid(i) * np.tanh(gg)
+        h2 = _sigmoid(o) * np.tanh(c2)
+        np.testing.assert_allclose(got, np.concatenate([h2, c2], -1), rtol=1e-12, atol=1e-12)
     finally:
         jax.config.update("jax_enable_x64", False)
 
@@ -134,8 +157,9 @@ def greedy_unroll_actions(state, buf, n_episodes: int, n_envs: int, steps: int):
     return np.asarray(jnp.transpose(greedy, (2, 0, 1))), np.asarray(acts)
 
 
-def test_the_policy_memory_starts_every_episode_from_zero():
-    cfg = parse_args(RESET_ARGV)
+@pytest.mark.parametrize("cell", ["gru", "lstm"])
+def test_the_policy_memory_starts_every_episode_from_zero(cell):
+    cfg = parse_args([*RESET_ARGV, f"algo.rnn_cell={cell}"])
     tr = make_train(cfg)
     state, _ = tr.run_chunk(tr.init(), cfg.num_iterations)
     assert int(state.updates) > 0  # updates ran (with lr 0 the parameters stay put)

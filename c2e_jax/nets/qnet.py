@@ -140,21 +140,55 @@ class GRUCell(nn.Module):
         return (1.0 - z) * n + z * h
 
 
+class LSTMCell(nn.Module):
+    """PyTorch's ``nn.LSTMCell``, gates in torch's order i, f, g, o:
+
+    i = sigmoid(W_ii x + b_ii + W_hi h + b_hi), f = sigmoid(...), g = tanh(...),
+    o = sigmoid(...), c' = f * c + i * g, h' = o * tanh(c').
+
+    The carry is one array [..., 2H] = [h ; c] (so that a recurrent agent's memory has one
+    leaf whatever its cell); x [..., F] -> carry' [..., 2H]. Parameters ``ih`` (kernel
+    [F, 4H]) and ``hh`` (kernel [H, 4H]), each with a bias [4H].
+    """
+
+    features: int
+
+    @nn.compact
+    def __call__(self, carry: jax.Array, x: jax.Array) -> jax.Array:
+        h, c = jnp.split(carry, 2, axis=-1)
+        gates = Linear(4 * self.features, name="ih")(x) + Linear(4 * self.features, name="hh")(h)
+        i, f, g, o = jnp.split(gates, 4, axis=-1)
+        c = jax.nn.sigmoid(f) * c + jax.nn.sigmoid(i) * jnp.tanh(g)
+        h = jax.nn.sigmoid(o) * jnp.tanh(c)
+        return jnp.concatenate([h, c], axis=-1)
+
+
+RNN_CELLS = ("gru", "lstm")
+
+
+def carry_width(cell: str, hidden: int) -> int:
+    """Width of a recurrent agent's carry: H for the GRU, 2H ([h ; c]) for the LSTM."""
+    return 2 * hidden if cell == "lstm" else hidden
+
+
 class RecurrentQNetwork(nn.Module):
     """pymarl's recurrent agent (baselines spec §9.2), one network shared by all agents:
     x_i = [o_i zero-padded to D ; onehot_A(a_i^{t-1}) (zeros at t = 0; with ``last_action``) ;
-    onehot_N(i)] -> Linear(H), ReLU -> GRUCell(H) -> Linear(A x P).
+    onehot_N(i)] -> Linear(H), ReLU -> GRUCell(H) (or ``cell="lstm"``: LSTMCell(H), C2E's
+    wording) -> Linear(A x P).
 
     One step for every agent: obs [N, B, D], prev_action int32 [N, B] (-1 = none, the
-    episode start), h [N, B, H] -> (values [N, B, A, P], h' [N, B, H]). PyTorch's default
-    init throughout (`torch_init`: every layer's fan-in is D + A + N or H, so the GRU gets
-    torch's U(+-1/sqrt(H))).
+    episode start), carry h [N, B, W] (W = `carry_width`: H, or 2H for the LSTM's [h ; c])
+    -> (values [N, B, A, P], h' [N, B, W]). PyTorch's default init throughout
+    (`torch_init`: every layer's fan-in is D + A + N or H, so the cell gets torch's
+    U(+-1/sqrt(H))).
     """
 
     spec: EnvSpec
     hidden: int = 64
     num_particles: int = 1
     last_action: bool = True
+    cell: str = "gru"
 
     @nn.compact
     def __call__(self, obs: jax.Array, prev_action: jax.Array, h: jax.Array):
@@ -162,14 +196,18 @@ class RecurrentQNetwork(nn.Module):
         chex.assert_shape(obs, (n, None, d))
         b = obs.shape[1]
         chex.assert_shape(prev_action, (n, b))
-        chex.assert_shape(h, (n, b, self.hidden))
+        chex.assert_shape(h, (n, b, carry_width(self.cell, self.hidden)))
         parts = [obs]
         if self.last_action:
             parts.append(jax.nn.one_hot(prev_action, a, dtype=obs.dtype))
         parts.append(jnp.broadcast_to(jnp.eye(n, dtype=obs.dtype)[:, None, :], (n, b, n)))
         x = jax.nn.relu(Linear(self.hidden, name="fc1")(jnp.concatenate(parts, axis=-1)))
-        h = GRUCell(self.hidden, name="gru")(h.astype(x.dtype), x)
-        out = Linear(a * self.num_particles, name="out")(h)
+        if self.cell == "lstm":
+            h = LSTMCell(self.hidden, name="lstm")(h.astype(x.dtype), x)
+            top = h[..., :self.hidden]
+        else:
+            h = top = GRUCell(self.hidden, name="gru")(h.astype(x.dtype), x)
+        out = Linear(a * self.num_particles, name="out")(top)
         return out.reshape(n, b, a, self.num_particles), h
 
 

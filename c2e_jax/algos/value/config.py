@@ -22,6 +22,7 @@ import dataclasses
 from typing import ClassVar
 
 from c2e_jax.algos import base
+from c2e_jax.nets.qnet import RNN_CELLS, carry_width
 
 # continuous fields copied into HParams (traced, sweepable), with their range rules
 SWEEPABLE_FIELDS = ("lr", "gamma", "tau", "epsilon_start", "epsilon_end", "epsilon_anneal")
@@ -65,6 +66,8 @@ class ValueConfig:
         "action as input, hidden state through the episode) on whole episodes (batch_size then "
         "counts episodes; presets *_pymarl)")
     rnn_hidden: int = base.field(64, "GRU width H of agent=rnn (pymarl rnn_hidden_dim 64)")
+    rnn_cell: str = base.field(
+        "gru", "agent=rnn's cell: gru (pymarl) | lstm (C2E's wording; carry [h ; c])")
     last_action: bool = base.field(
         True, "agent=rnn: the agent's previous action is an input (pymarl obs_last_action; "
         "EPyMARL: off)")
@@ -110,6 +113,7 @@ class ValueConfig:
                                         "epsilon_anneal", "rnn_hidden"), where)
         base.check_bools(self, ("share_params", "double_q", "last_action"), where)
         base.check_choice(self, "agent", AGENTS, where)
+        base.check_choice(self, "rnn_cell", RNN_CELLS, where)
         if self.agent == "rnn" and not self.share_params:
             raise ValueError(f"{where}.share_params=False: agent='rnn' shares one network "
                              "over the agents (with the agent ID), as pymarl; accepted: "
@@ -147,6 +151,11 @@ class ValueConfig:
     def recurrent(self) -> bool:
         """pymarl's GRU agent on whole episodes (``agent="rnn"``)."""
         return self.agent == "rnn"
+
+    @property
+    def memory_width(self) -> int:
+        """Width of the recurrent agent's carry (H, or 2H for the LSTM's [h ; c])."""
+        return carry_width(self.rnn_cell, self.rnn_hidden)
 
     @property
     def uses_team_reward(self) -> bool:

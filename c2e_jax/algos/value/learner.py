@@ -96,8 +96,9 @@ class LearnerState:
 @flax.struct.dataclass
 class AgentMemory:
     """What ``agent="rnn"`` carries from one step of an episode to the next (leaves
-    [..., N, ...]): ``hidden`` [..., N, H], the GRU state (zeros at the episode start), and
-    ``last_action`` int32 [..., N], the previous action (-1 at the start: a zero one-hot)."""
+    [..., N, ...]): ``hidden`` [..., N, W], the cell's carry (W = H for the GRU, 2H = [h ; c]
+    for the LSTM; zeros at the episode start), and ``last_action`` int32 [..., N], the
+    previous action (-1 at the start: a zero one-hot)."""
 
     hidden: jax.Array
     last_action: jax.Array
@@ -122,7 +123,7 @@ class UpdateDraws:
 def make_agent(cfg: ValueConfig, spec: EnvSpec) -> QNetwork | RecurrentQNetwork:
     if cfg.recurrent:
         return RecurrentQNetwork(spec=spec, hidden=cfg.rnn_hidden, num_particles=cfg.particles,
-                                 last_action=cfg.last_action)
+                                 last_action=cfg.last_action, cell=cfg.rnn_cell)
     return QNetwork(spec=spec, hidden=tuple(cfg.hidden), num_particles=cfg.particles,
                     share_params=cfg.share_params)
 
@@ -181,7 +182,7 @@ def _init_jit(key: jax.Array, cfg: ValueConfig, spec: EnvSpec, hp: HParams) -> L
     agent = make_agent(cfg, spec)
     if cfg.recurrent:
         args = (jnp.zeros((n, 1, d)), jnp.zeros((n, 1), jnp.int32),
-                jnp.zeros((n, 1, cfg.rnn_hidden)))
+                jnp.zeros((n, 1, cfg.memory_width)))
     else:
         args = (jnp.zeros((n, 1, d)),)
     shapes = {"agent": jax.eval_shape(agent.init, jax.random.key(0), *args)}
@@ -301,7 +302,7 @@ def unroll(cfg: ValueConfig, spec: EnvSpec, params: dict, obs_seq: jax.Array,
     z [L, N, B, A, P], step by step with the hidden state carried."""
     agent = make_agent(cfg, spec)
     _, n, b, _ = obs_seq.shape
-    h0 = jnp.zeros((n, b, cfg.rnn_hidden), obs_seq.dtype)
+    h0 = jnp.zeros((n, b, cfg.memory_width), obs_seq.dtype)
 
     def step(h, x):
         z, h = agent.apply({"params": params["agent"]}, x[0], x[1], h)
@@ -445,7 +446,7 @@ def initial_memory(state: LearnerState, lead: tuple[int, ...]) -> AgentMemory | 
     if not cfg.recurrent:
         return None
     lead = tuple(lead)
-    return AgentMemory(hidden=jnp.zeros(lead + (n, cfg.rnn_hidden),
+    return AgentMemory(hidden=jnp.zeros(lead + (n, cfg.memory_width),
                                         base.param_dtype(state.params)),
                        last_action=jnp.full(lead + (n,), -1, jnp.int32))
 
@@ -468,7 +469,7 @@ def _act_memory_jit(state: LearnerState, obs, memory: AgentMemory, key, explore:
     lead = obs.shape[:-2]
     dt = base.param_dtype(state.params)
     x = jnp.swapaxes(network_obs(obs.astype(dt), cfg).reshape(-1, n, d), 0, 1)  # [N, M, D]
-    h = jnp.swapaxes(memory.hidden.reshape(-1, n, cfg.rnn_hidden), 0, 1)       # [N, M, H]
+    h = jnp.swapaxes(memory.hidden.reshape(-1, n, cfg.memory_width), 0, 1)     # [N, M, W]
     prev = memory.last_action.reshape(-1, n).T                                  # [N, M]
     z, h = make_agent(cfg, spec).apply({"params": state.params["agent"]}, x, prev, h)
     amask = jnp.asarray(action_mask(spec))[:, None, :]
@@ -477,7 +478,7 @@ def _act_memory_jit(state: LearnerState, obs, memory: AgentMemory, key, explore:
         eps = losses.epsilon(t, hp.epsilon_start, hp.epsilon_end, hp.epsilon_anneal)
         a = losses.epsilon_greedy(key, a, spec.action_dims, eps)
     a = a.reshape(lead + (n,))
-    hidden = jnp.swapaxes(h, 0, 1).reshape(lead + (n, cfg.rnn_hidden))
+    hidden = jnp.swapaxes(h, 0, 1).reshape(lead + (n, cfg.memory_width))
     return a, AgentMemory(hidden=hidden.astype(memory.hidden.dtype), last_action=a)
 
 
