@@ -201,20 +201,21 @@ def complete_episodes(t, capacity: int, n_envs: int, episode_length: int) -> jax
     """[] int32: how many whole episodes the buffer holds after ``t`` transitions (t may be
     traced): every finished iteration's E episodes, at most C / T, less the E of the block the
     running iteration is overwriting once the buffer has wrapped."""
-    E, T, C = n_envs, episode_length, capacity
-    _check_blocks(C, E, T)
-    t = jnp.asarray(t, jnp.int32)
-    blocks = C // (E * T)
-    done = t // (E * T)                       # finished iterations
-    in_progress = (t % (E * T)) != 0
-    valid = jnp.minimum(done, blocks) - (in_progress & (done >= blocks)).astype(jnp.int32)
-    return (valid * E).astype(jnp.int32)
+    blocks, done, overwriting = _blocks(t, capacity, n_envs, episode_length)
+    valid = jnp.minimum(done, blocks) - overwriting.astype(jnp.int32)
+    return (valid * n_envs).astype(jnp.int32)
 
 
-def _check_blocks(C: int, E: int, T: int) -> None:
+def _blocks(t, C: int, E: int, T: int):
+    """(blocks C / (E T), finished iterations after t transitions, whether a wrapped buffer's
+    running iteration is overwriting a block), after checking that C is whole blocks."""
     if C % (E * T):
         raise ValueError(f"replay: episode replay needs a capacity that is a multiple of "
                          f"n_envs * T = {E * T} transitions, got {C}")
+    t = jnp.asarray(t, jnp.int32)
+    blocks = C // (E * T)
+    done = t // (E * T)
+    return blocks, done, ((t % (E * T)) != 0) & (done >= blocks)
 
 
 def episode_rows(t, key: jax.Array, num: int, capacity: int, n_envs: int,
@@ -223,14 +224,11 @@ def episode_rows(t, key: jax.Array, num: int, capacity: int, n_envs: int,
     from the `complete_episodes` after ``t`` transitions (needs at least one), each in step
     order. The block being overwritten, if any, is skipped."""
     E, T, C = n_envs, episode_length, capacity
-    _check_blocks(C, E, T)
-    t = jnp.asarray(t, jnp.int32)
+    blocks, done, overwriting = _blocks(t, C, E, T)
     n_valid = complete_episodes(t, C, E, T)
     u = jax.random.randint(key, (num,), 0, jnp.maximum(n_valid, 1))
     block, env = u // E, u % E
-    blocks = C // (E * T)
-    done = t // (E * T)
-    skip = jnp.where(((t % (E * T)) != 0) & (done >= blocks), done % blocks, blocks)
+    skip = jnp.where(overwriting, done % blocks, blocks)
     block = block + (block >= skip).astype(jnp.int32)
     steps = jnp.arange(T, dtype=jnp.int32)
     return (block[:, None] * (E * T) + steps[None, :] * E + env[:, None]).astype(jnp.int32)

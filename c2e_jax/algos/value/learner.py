@@ -464,7 +464,7 @@ def act_memory(state: LearnerState, obs: jax.Array, memory: AgentMemory, key: ja
 
 @functools.partial(jax.jit, static_argnums=4)
 def _act_memory_jit(state: LearnerState, obs, memory: AgentMemory, key, explore: bool, t):
-    spec, cfg, hp = state.spec, state.cfg, state.hparams
+    spec, cfg = state.spec, state.cfg
     n, d = spec.num_agents, spec.max_obs_dim
     lead = obs.shape[:-2]
     dt = base.param_dtype(state.params)
@@ -472,11 +472,9 @@ def _act_memory_jit(state: LearnerState, obs, memory: AgentMemory, key, explore:
     h = jnp.swapaxes(memory.hidden.reshape(-1, n, cfg.memory_width), 0, 1)     # [N, M, W]
     prev = memory.last_action.reshape(-1, n).T                                  # [N, M]
     z, h = make_agent(cfg, spec).apply({"params": state.params["agent"]}, x, prev, h)
-    amask = jnp.asarray(action_mask(spec))[:, None, :]
-    a = losses.masked_argmax(losses.rem_utilities(z, None), amask).T            # [M, N]
+    a = greedy_from_values(spec, z).T                                           # [M, N]
     if explore:
-        eps = losses.epsilon(t, hp.epsilon_start, hp.epsilon_end, hp.epsilon_anneal)
-        a = losses.epsilon_greedy(key, a, spec.action_dims, eps)
+        a = explore_actions(state, a, key, t)
     a = a.reshape(lead + (n,))
     hidden = jnp.swapaxes(h, 0, 1).reshape(lead + (n, cfg.memory_width))
     return a, AgentMemory(hidden=hidden.astype(memory.hidden.dtype), last_action=a)
@@ -487,20 +485,32 @@ def greedy_actions(state: LearnerState, obs: jax.Array) -> jax.Array:
     z = make_agent(state.cfg, state.spec).apply(
         {"params": state.params["agent"]}, network_obs(obs.astype(base.param_dtype(state.params)),
                                                        state.cfg))
-    amask = jnp.asarray(action_mask(state.spec))[:, None, :]
+    return greedy_from_values(state.spec, z)
+
+
+def greedy_from_values(spec: EnvSpec, z: jax.Array) -> jax.Array:
+    """Masked argmax over valid actions of the particle-mean utilities: values z [N, M, A, P]
+    -> int32 [N, M]."""
+    amask = jnp.asarray(action_mask(spec))[:, None, :]
     return losses.masked_argmax(losses.rem_utilities(z, None), amask)
+
+
+def explore_actions(state: LearnerState, greedy: jax.Array, key: jax.Array, t) -> jax.Array:
+    """Epsilon-greedy over greedy actions int32 [..., N] at transition t (spec §4.3)."""
+    hp = state.hparams
+    eps = losses.epsilon(t, hp.epsilon_start, hp.epsilon_end, hp.epsilon_anneal)
+    return losses.epsilon_greedy(key, greedy, state.spec.action_dims, eps)
 
 
 @functools.partial(jax.jit, static_argnums=3)
 def _act_jit(state: LearnerState, obs: jax.Array, key: jax.Array, explore: bool,
              t: jax.Array) -> jax.Array:
-    spec, hp = state.spec, state.hparams
+    spec = state.spec
     n, d = spec.num_agents, spec.max_obs_dim
     lead = obs.shape[:-2]
     a = greedy_actions(state, jnp.swapaxes(obs.reshape(-1, n, d), 0, 1)).T  # [M, N]
     if explore:
-        eps = losses.epsilon(t, hp.epsilon_start, hp.epsilon_end, hp.epsilon_anneal)
-        a = losses.epsilon_greedy(key, a, spec.action_dims, eps)
+        a = explore_actions(state, a, key, t)
     return a.reshape(lead + (n,))
 
 
