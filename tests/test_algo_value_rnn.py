@@ -154,7 +154,13 @@ def greedy_unroll_actions(state, buf, n_episodes: int, n_envs: int, steps: int):
     z = vl.unroll(state.cfg, state.spec, state.params, obs_seq, jnp.swapaxes(prev, 1, 2))
     amask = jnp.asarray(vl.action_mask(state.spec))[:, None, :]
     greedy = jax.vmap(lambda zt: vl.losses.masked_argmax(zt[..., 0], amask))(z)  # [T, N, M]
-    return np.asarray(jnp.transpose(greedy, (2, 0, 1))), np.asarray(acts)
+    values = np.asarray(jnp.transpose(z[..., 0], (2, 0, 1, 3)))                  # [M, T, N, A]
+    return np.asarray(jnp.transpose(greedy, (2, 0, 1))), np.asarray(acts), values
+
+
+# the rollout's act and the update's unroll are two compiled programs: an argmax may differ
+# only where the two best values are equal up to float32 rounding (docs/testing.md)
+TIE_RTOL, TIE_ATOL = 1e-5, 1e-6
 
 
 @pytest.mark.parametrize("cell", ["gru", "lstm"])
@@ -164,9 +170,14 @@ def test_the_policy_memory_starts_every_episode_from_zero(cell):
     state, _ = tr.run_chunk(tr.init(), cfg.num_iterations)
     assert int(state.updates) > 0  # updates ran (with lr 0 the parameters stay put)
     run0 = jax.tree.map(lambda x: x[0], state.runs)
-    chosen, stored = greedy_unroll_actions(run0.learner, run0.buffer, cfg.total_episodes,
-                                           cfg.n_envs, cfg.T)
-    np.testing.assert_array_equal(chosen, stored)
+    chosen, stored, values = greedy_unroll_actions(run0.learner, run0.buffer,
+                                                   cfg.total_episodes, cfg.n_envs, cfg.T)
+    v_chosen = np.take_along_axis(values, chosen[..., None], -1)[..., 0]
+    v_stored = np.take_along_axis(values, stored[..., None], -1)[..., 0]
+    differ = chosen != stored
+    np.testing.assert_allclose(v_stored[differ], v_chosen[differ], rtol=TIE_RTOL,
+                               atol=TIE_ATOL)  # a differing action is a float32 tie
+    assert differ.mean() < 0.01, differ.mean()
     assert len(np.unique(stored)) > 1  # not a constant policy
 
 
