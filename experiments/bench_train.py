@@ -15,7 +15,8 @@ share of update cycles: 3 per iteration at T = 25, 12 at T = 100). Keys:
                                         vdn, qmix, mmd_mix), 1 seed, registry defaults
   train.<task>.<algo>.peak_fraction     the same FLOP-based fraction, for learners that
                                         give analytic FLOPs
-  train.<task>.<algo>.ratio_vs_K1       s_per_episode / K1's, measured in the same run
+  train.<task>.<algo>.ratio_vs_K1       s_per_episode / K1's, from 3 timed chunks of each
+                                        taken in alternation (best of each)
   train.<task>.K5.devices4.s_per_episode  4 seeds over 4 forced CPU devices (a subprocess
                                         with --xla_force_host_platform_device_count=4)
   train.<task>.K5.seeds4.s_per_episode  the same 4 seeds on 1 device, same subprocess
@@ -91,50 +92,85 @@ def _timed(fn) -> float:
     return time.perf_counter() - t
 
 
-def bench_variant(task: str, variant: str, extra=(), reps: int = 2) -> dict:
-    from c2e_jax.train.cli import parse_args
-    from c2e_jax.train.trainer import make_train
+class _Prepared:
+    """A compiled trainer of one (task, variant), warmed until every cycle of a chunk runs."""
 
-    cfg = parse_args([f"env={JAXMARL_TASKS.get(task, task)}", "episodes=50000",
-                      "buffer_capacity=200000", "progress=false", *VARIANTS[variant], *extra])
-    T, E = cfg.T, cfg.n_envs
-    lcfg = cfg.learner_config()
-    B = lcfg.batch_size
-    # iterations per chunk: T*E*n >= 600 transitions; warm-up chunks (the first compiles)
-    # run until the buffer holds a batch, then one chunk is timed
-    n = max(1, -(-600 // (T * E)))
-    # transitions after which every cycle runs: B of them, or B whole episodes (+1 iteration)
-    warm_t = (-(-B // E) + 1) * E * T if cfg.learner.takes_episodes(lcfg) else B
-    tr = make_train(cfg)
-    state = tr.init()
-    t0 = time.perf_counter()
-    warm = 0
-    while True:
-        state, logs = tr.run_chunk(state, n)
-        jax.block_until_ready(state)
-        warm += 1
-        if int(state.t) >= warm_t:  # every cycle of the next chunk runs
-            break
-    compile_s = time.perf_counter() - t0
-    walls = []
-    for _ in range(reps):  # best of `reps` timed chunks (other load only adds time)
-        u0 = int(state.updates)
+    def __init__(self, task: str, variant: str, extra=()):
+        from c2e_jax.train.cli import parse_args
+        from c2e_jax.train.trainer import make_train
+
+        self.task, self.variant = task, variant
+        self.cfg = cfg = parse_args([f"env={JAXMARL_TASKS.get(task, task)}", "episodes=50000",
+                                     "buffer_capacity=200000", "progress=false",
+                                     *VARIANTS[variant], *extra])
+        T, E = cfg.T, cfg.n_envs
+        lcfg = cfg.learner_config()
+        self.B = lcfg.batch_size
+        # iterations per chunk: T*E*n >= 600 transitions; warm-up chunks (the first compiles)
+        # run until the buffer holds a batch, then chunks are timed
+        self.n = max(1, -(-600 // (T * E)))
+        # transitions after which every cycle runs: B of them, or B whole episodes (+1 iteration)
+        warm_t = (-(-self.B // E) + 1) * E * T if cfg.learner.takes_episodes(lcfg) else self.B
+        self.tr = make_train(cfg)
+        self.state = self.tr.init()
+        t0 = time.perf_counter()
+        while True:
+            self.state, _ = self.tr.run_chunk(self.state, self.n)
+            jax.block_until_ready(self.state)
+            if int(self.state.t) >= warm_t:  # every cycle of the next chunk runs
+                break
+        self.warmup_s = time.perf_counter() - t0
+        self.walls: list[float] = []
+        self.updates = 0
+
+    def time_chunk(self) -> float:
+        """Wall seconds of one more chunk (appended to ``walls``)."""
+        u0 = int(self.state.updates)
         t1 = time.perf_counter()
-        state, logs = tr.run_chunk(state, n)
-        jax.block_until_ready(state)
-        walls.append(time.perf_counter() - t1)
-    wall = min(walls)
-    episodes = n * E
-    updates = int(state.updates) - u0
-    out = {"s_per_episode": wall / episodes, "updates_per_episode": updates / episodes,
-           "warmup_s": compile_s}
-    if tr.learner.update_flops is not None:
-        samples = B * cfg.T if tr.learner.takes_episodes(tr.lcfg) else B  # episodes x steps
-        flops = (tr.learner.update_flops(tr.lcfg, tr.spec, samples)["total"] * updates
-                 * cfg.num_runs)
-        out["achieved_gflops"] = flops / wall / 1e9
-    _log(f"{task} {variant}: {out['s_per_episode']:.3f} s/episode ({updates} updates, "
-         f"{episodes} episodes, {cfg.num_runs} seeds, {wall:.1f} s; warm-up {compile_s:.0f} s)")
+        self.state, _ = self.tr.run_chunk(self.state, self.n)
+        jax.block_until_ready(self.state)
+        self.walls.append(time.perf_counter() - t1)
+        self.updates = int(self.state.updates) - u0
+        return self.walls[-1]
+
+    def result(self) -> dict:
+        """s_per_episode from the best timed chunk (other load only adds time)."""
+        cfg, tr = self.cfg, self.tr
+        wall, episodes = min(self.walls), self.n * cfg.n_envs
+        out = {"s_per_episode": wall / episodes, "updates_per_episode": self.updates / episodes,
+               "warmup_s": self.warmup_s}
+        if tr.learner.update_flops is not None:
+            samples = self.B * cfg.T if tr.learner.takes_episodes(tr.lcfg) else self.B
+            flops = (tr.learner.update_flops(tr.lcfg, tr.spec, samples)["total"]
+                     * self.updates * cfg.num_runs)
+            out["achieved_gflops"] = flops / wall / 1e9
+        _log(f"{self.task} {self.variant}: {out['s_per_episode']:.3f} s/episode "
+             f"({self.updates} updates, {episodes} episodes, {cfg.num_runs} seeds, best of "
+             f"{len(self.walls)} chunks of {wall:.1f} s; warm-up {self.warmup_s:.0f} s)")
+        return out
+
+
+def bench_variant(task: str, variant: str, extra=(), reps: int = 2) -> dict:
+    """s_per_episode (best of ``reps`` timed chunks) of one variant on one task."""
+    prep = _Prepared(task, variant, extra)
+    for _ in range(reps):
+        prep.time_chunk()
+    return prep.result()
+
+
+def bench_against(task: str, variant: str, peer: _Prepared, extra=(), reps: int = 3) -> dict:
+    """A variant timed in alternation with an already prepared peer (K1): ``reps`` chunks
+    each, interleaved, so that load from other processes, which drifts on a shared machine,
+    biases both alike. Returns the variant's result plus ``ratio_vs_peer``: its best chunk
+    over the peer's best chunk of the same rounds (per episode)."""
+    prep = _Prepared(task, variant, extra)
+    peer_walls = []
+    for _ in range(reps):
+        peer_walls.append(peer.time_chunk())
+        prep.time_chunk()
+    out = prep.result()
+    peer_s = min(peer_walls) / (peer.n * peer.cfg.n_envs)
+    out["ratio_vs_peer"] = out["s_per_episode"] / peer_s
     return out
 
 
@@ -162,8 +198,21 @@ def run(tasks=TASKS, variants=None, extra=(), devices_task: str | None = "rover_
     peak = peak_flops()
     res["train.peak_gflops"] = peak / 1e9
     for task in tasks:
+        # the baselines are timed in alternation with K1 (their ratio_vs_K1 comes from the
+        # same rounds); the other variants alone
+        k1 = _Prepared(task, "K1", extra) if any(
+            registry_name(v) in BASELINES for v in variants) else None
         for v in variants:
-            out = bench_variant(task, v, extra, reps=1 if "seeds" in v or "devices" in v else 2)
+            if k1 is not None and registry_name(v) in BASELINES:
+                out = bench_against(task, v, k1, extra)
+                res[f"train.{task}.{v}.ratio_vs_K1"] = out["ratio_vs_peer"]
+            elif v == "K1" and k1 is not None:
+                for _ in range(2):
+                    k1.time_chunk()
+                out = k1.result()
+            else:
+                out = bench_variant(task, v, extra,
+                                    reps=1 if "seeds" in v or "devices" in v else 2)
             res[f"train.{task}.{v}.s_per_episode"] = out["s_per_episode"]
             if v == "K5":
                 p2 = peak_flops()  # re-measure next to the run, keep the best
@@ -172,10 +221,8 @@ def run(tasks=TASKS, variants=None, extra=(), devices_task: str | None = "rover_
                 res[f"train.{task}.K5.updates_per_episode"] = out["updates_per_episode"]
             if "achieved_gflops" in out and v in ("K5", "K1", *BASELINES):
                 res[f"train.{task}.{v}.peak_fraction"] = out["achieved_gflops"] * 1e9 / peak
-        k1 = res.get(f"train.{task}.K1.s_per_episode")
-        for v in variants:
-            if k1 and registry_name(v) in BASELINES:
-                res[f"train.{task}.{v}.ratio_vs_K1"] = res[f"train.{task}.{v}.s_per_episode"] / k1
+        if k1 is not None:  # K1's best over all its chunks, the pairings' included
+            res[f"train.{task}.K1.s_per_episode"] = k1.result()["s_per_episode"]
     if devices_task:
         res.update(devices_subprocess(devices_task, extra))
     if jaxmarl:
