@@ -43,8 +43,18 @@ FIELDS = {
     "seed": (int, 0, "seed of the bootstrap"),
 }
 CSV_COLS = ["task", "method", "label", "status", "seeds", "episodes", "r_avg", "r_std",
-            "mean_lo", "mean_hi", "paper_r_avg", "paper_r_std", "band", "source"]
-POI_COLS = ["task", "method", "label", "poi", "poi_lo", "poi_hi", "seeds_c2e", "seeds_other"]
+            "mean_lo", "mean_hi", "paper_r_avg", "paper_r_std", "band", "source", "stand_in"]
+# A method's cell may be a documented stand-in where the method's own cell was not run on a
+# task (issue 39's decision: Co-TC's C2E-MARL at InfoNCE over 256 negatives, level with the
+# whole batch on Co-Comm). Marked with STAND_IN_MARK and a footnote wherever it appears.
+STAND_INS: dict[str, tuple[str, str]] = {
+    "c2e": ("c2e_fast", "`algo=c2e_fast`: C2E-MARL with InfoNCE over 256 in-batch negatives "
+                        "instead of the whole batch (level with it on Co-Comm, "
+                        "docs/results/cb256_co_comm/)"),
+}
+STAND_IN_MARK = " †"
+POI_COLS = ["task", "method", "label", "poi", "poi_lo", "poi_hi", "seeds_c2e", "seeds_other",
+            "c2e_stand_in"]
 
 
 def find_cells(campaigns: list[str]) -> dict[tuple[str, str], campaign_cells.CellData]:
@@ -55,6 +65,10 @@ def find_cells(campaigns: list[str]) -> dict[tuple[str, str], campaign_cells.Cel
         for c in campaign_cells.load_cells(d, man).values():
             if c.status == "done" and c.name == c.algo and c.summary is not None:
                 found.setdefault((c.task, c.algo), c)
+    for (task, m) in [(t, m) for t in TASKS for m in STAND_INS]:
+        stand_in = found.get((task, STAND_INS[m][0]))
+        if (task, m) not in found and stand_in is not None:
+            found[(task, m)] = stand_in  # the method's own cell first, its stand-in else
     return found
 
 
@@ -66,6 +80,7 @@ def rows(cells: dict, reps: int, seed: int, root: str = "") -> list[dict]:
             r = tables.cell_row(c, task, m, "table2", reps, seed)
             r["status"] = "done" if c is not None else "not run"
             r["source"] = "" if c is None else os.path.relpath(c.dir, root or os.getcwd())
+            r["stand_in"] = c.algo if c is not None and c.algo != m else ""
             out.append(r)
     return out
 
@@ -85,14 +100,27 @@ def poi_rows(cells: dict, reps: int, seed: int) -> list[dict]:
             p = stats.poi_ci(x, y, reps, seed)
             out.append({"task": task, "method": m, "label": paper_values.label(m),
                         "poi": p["value"], "poi_lo": p["lo"], "poi_hi": p["hi"],
-                        "seeds_c2e": len(x), "seeds_other": len(y)})
+                        "seeds_c2e": len(x), "seeds_other": len(y),
+                        "c2e_stand_in": "" if ref.algo == "c2e" else ref.algo})
     return out
 
 
 def _cell(r: dict) -> str:
     if r["status"] != "done":
         return "not run"
-    return f"{r['r_avg']:+.3f} ± {r['r_std']:.3f}"
+    return f"{r['r_avg']:+.3f} ± {r['r_std']:.3f}" + (STAND_IN_MARK if r["stand_in"] else "")
+
+
+def _footnotes(table: list[dict]) -> list[str]:
+    """One line per stand-in used: which task's cell it is and what it runs."""
+    lines = []
+    for m, (algo, what) in STAND_INS.items():
+        tasks = [paper_values.TASK_LABELS[r["task"]] for r in table
+                 if r["method"] == m and r["stand_in"] == algo]
+        if tasks:
+            lines.append(f"{STAND_IN_MARK.strip()} {paper_values.label(m)} on "
+                         f"{', '.join(tasks)}: {what}.")
+    return lines
 
 
 def _paper(r: dict) -> str:
@@ -116,6 +144,9 @@ def markdown(table: list[dict], poi: list[dict], reps: int) -> str:
             r = by[(t, m)]
             cells += [_cell(r), _paper(r), r["band"] if r["status"] == "done" else "-"]
         lines.append(f"| {paper_values.label(m)} | " + " | ".join(cells) + " |")
+    notes = _footnotes(table)
+    if notes:
+        lines += [""] + notes
     lines += ["", "## Budgets", "", "| task | cells run | seeds | episodes | the paper's |",
               "|---|---|---|---|---|"]
     horizon = {"rover_tower": "~25K (Fig. 3)", "co_comm": "~10K (Fig. 3)",
@@ -132,14 +163,15 @@ def markdown(table: list[dict], poi: list[dict], reps: int) -> str:
               f"CI over {reps:,} replicates.", "", "| task | method | PoI [95% CI] | seeds |",
               "|---|---|---|---|"]
     for p in poi:
-        lines.append(f"| {paper_values.TASK_LABELS[p['task']]} | {p['label']} | "
+        lines.append(f"| {paper_values.TASK_LABELS[p['task']]}"
+                     f"{STAND_IN_MARK if p['c2e_stand_in'] else ''} | {p['label']} | "
                      f"{p['poi']:.2f} [{p['poi_lo']:.2f}, {p['poi_hi']:.2f}] | "
                      f"{p['seeds_c2e']} vs {p['seeds_other']} |")
     lines += ["", "## Sources", "", "| task | method | cell |", "|---|---|---|"]
     for r in table:
         if r["status"] == "done":
-            lines.append(f"| {paper_values.TASK_LABELS[r['task']]} | {r['label']} | "
-                         f"`{r['source']}` |")
+            lines.append(f"| {paper_values.TASK_LABELS[r['task']]} | {r['label']}"
+                         f"{STAND_IN_MARK if r['stand_in'] else ''} | `{r['source']}` |")
     return "\n".join(lines) + "\n"
 
 
@@ -157,7 +189,8 @@ def compact(table: list[dict]) -> str:
             paper = "-" if r["paper_r_avg"] is None else f"{r['paper_r_avg']:+.2f}"
             cells.append(f"{_cell(r)} ({paper})")
         lines.append(f"| {paper_values.label(m)} | " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+    notes = _footnotes(table)
+    return "\n".join(lines + ([""] + notes if notes else [])) + "\n"
 
 
 def plot(path: str, table: list[dict]) -> None:
@@ -178,6 +211,9 @@ def plot(path: str, table: list[dict]) -> None:
                 ax.errorbar(r["r_avg"], yi + 0.15,
                             xerr=[[r["r_avg"] - r["mean_lo"]], [r["mean_hi"] - r["r_avg"]]],
                             fmt="o", color="C0" if m != "c2e" else "C3", ms=5, capsize=2, lw=1.5)
+                if r["stand_in"]:
+                    ax.annotate(STAND_IN_MARK.strip(), (r["mean_hi"], yi + 0.15),
+                                xytext=(3, -3), textcoords="offset points", fontsize=7)
             else:
                 ax.text(0.98, yi + 0.15, "not run", transform=ax.get_yaxis_transform(),
                         ha="right", va="center", fontsize=7, color="0.5")
@@ -187,8 +223,10 @@ def plot(path: str, table: list[dict]) -> None:
         ax.tick_params(labelsize=7)
     axes[0].set_yticks(y)
     axes[0].set_yticklabels([paper_values.label(m) for m in methods], fontsize=8)
+    notes = " ".join(_footnotes(table)).replace("`", "")
     fig.suptitle("Table 2: ours (filled, mean and 95% CI over seeds) against the paper "
-                 "(hollow, r_avg ± r_std)", fontsize=9)
+                 "(hollow, r_avg ± r_std)" + (f"\n{notes}" if notes else ""),
+                 fontsize=7 if notes else 9)
     fig.tight_layout()
     fig.savefig(path, dpi=figures.DPI, metadata={"Software": None})
     plt.close(fig)
