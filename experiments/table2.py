@@ -43,18 +43,18 @@ FIELDS = {
     "seed": (int, 0, "seed of the bootstrap"),
 }
 CSV_COLS = ["task", "method", "label", "status", "seeds", "episodes", "r_avg", "r_std",
-            "mean_lo", "mean_hi", "paper_r_avg", "paper_r_std", "band", "source", "stand_in"]
-# A method's cell may be a documented stand-in where the method's own cell was not run on a
+            "mean_lo", "mean_hi", "paper_r_avg", "paper_r_std", "band", "source", "substitute"]
+# A method's cell may be a documented substitute where the method's own cell was not run on a
 # task (issue 39's decision: Co-TC's C2E-MARL at InfoNCE over 256 negatives, level with the
-# whole batch on Co-Comm). Marked with STAND_IN_MARK and a footnote wherever it appears.
-STAND_INS: dict[str, tuple[str, str]] = {
+# whole batch on Co-Comm). Marked with SUBSTITUTE_MARK and a footnote wherever it appears.
+SUBSTITUTES: dict[str, tuple[str, str]] = {
     "c2e": ("c2e_fast", "`algo=c2e_fast`: C2E-MARL with InfoNCE over 256 in-batch negatives "
                         "instead of the whole batch (level with it on Co-Comm, "
                         "docs/results/cb256_co_comm/)"),
 }
-STAND_IN_MARK = " †"
+SUBSTITUTE_MARK = " †"
 POI_COLS = ["task", "method", "label", "poi", "poi_lo", "poi_hi", "seeds_c2e", "seeds_other",
-            "c2e_stand_in"]
+            "c2e_substitute"]
 
 
 def find_cells(campaigns: list[str]) -> dict[tuple[str, str], campaign_cells.CellData]:
@@ -65,10 +65,10 @@ def find_cells(campaigns: list[str]) -> dict[tuple[str, str], campaign_cells.Cel
         for c in campaign_cells.load_cells(d, man).values():
             if c.status == "done" and c.name == c.algo and c.summary is not None:
                 found.setdefault((c.task, c.algo), c)
-    for (task, m) in [(t, m) for t in TASKS for m in STAND_INS]:
-        stand_in = found.get((task, STAND_INS[m][0]))
-        if (task, m) not in found and stand_in is not None:
-            found[(task, m)] = stand_in  # the method's own cell first, its stand-in else
+    for (task, m) in [(t, m) for t in TASKS for m in SUBSTITUTES]:
+        sub = found.get((task, SUBSTITUTES[m][0]))
+        if (task, m) not in found and sub is not None:
+            found[(task, m)] = sub  # the method's own cell first, its substitute else
     return found
 
 
@@ -80,7 +80,7 @@ def rows(cells: dict, reps: int, seed: int, root: str = "") -> list[dict]:
             r = tables.cell_row(c, task, m, "table2", reps, seed)
             r["status"] = "done" if c is not None else "not run"
             r["source"] = "" if c is None else os.path.relpath(c.dir, root or os.getcwd())
-            r["stand_in"] = c.algo if c is not None and c.algo != m else ""
+            r["substitute"] = c.algo if c is not None and c.algo != m else ""
             out.append(r)
     return out
 
@@ -101,24 +101,24 @@ def poi_rows(cells: dict, reps: int, seed: int) -> list[dict]:
             out.append({"task": task, "method": m, "label": paper_values.label(m),
                         "poi": p["value"], "poi_lo": p["lo"], "poi_hi": p["hi"],
                         "seeds_c2e": len(x), "seeds_other": len(y),
-                        "c2e_stand_in": "" if ref.algo == "c2e" else ref.algo})
+                        "c2e_substitute": "" if ref.algo == "c2e" else ref.algo})
     return out
 
 
 def _cell(r: dict) -> str:
     if r["status"] != "done":
         return "not run"
-    return f"{r['r_avg']:+.3f} ± {r['r_std']:.3f}" + (STAND_IN_MARK if r["stand_in"] else "")
+    return f"{r['r_avg']:+.3f} ± {r['r_std']:.3f}" + (SUBSTITUTE_MARK if r["substitute"] else "")
 
 
 def _footnotes(table: list[dict]) -> list[str]:
-    """One line per stand-in used: which task's cell it is and what it runs."""
+    """One line per substitute used: which task's cell it is and what it runs."""
     lines = []
-    for m, (algo, what) in STAND_INS.items():
+    for m, (algo, what) in SUBSTITUTES.items():
         tasks = [paper_values.TASK_LABELS[r["task"]] for r in table
-                 if r["method"] == m and r["stand_in"] == algo]
+                 if r["method"] == m and r["substitute"] == algo]
         if tasks:
-            lines.append(f"{STAND_IN_MARK.strip()} {paper_values.label(m)} on "
+            lines.append(f"{SUBSTITUTE_MARK.strip()} {paper_values.label(m)} on "
                          f"{', '.join(tasks)}: {what}.")
     return lines
 
@@ -164,14 +164,14 @@ def markdown(table: list[dict], poi: list[dict], reps: int) -> str:
               "|---|---|---|---|"]
     for p in poi:
         lines.append(f"| {paper_values.TASK_LABELS[p['task']]}"
-                     f"{STAND_IN_MARK if p['c2e_stand_in'] else ''} | {p['label']} | "
+                     f"{SUBSTITUTE_MARK if p['c2e_substitute'] else ''} | {p['label']} | "
                      f"{p['poi']:.2f} [{p['poi_lo']:.2f}, {p['poi_hi']:.2f}] | "
                      f"{p['seeds_c2e']} vs {p['seeds_other']} |")
     lines += ["", "## Sources", "", "| task | method | cell |", "|---|---|---|"]
     for r in table:
         if r["status"] == "done":
             lines.append(f"| {paper_values.TASK_LABELS[r['task']]} | {r['label']}"
-                         f"{STAND_IN_MARK if r['stand_in'] else ''} | `{r['source']}` |")
+                         f"{SUBSTITUTE_MARK if r['substitute'] else ''} | `{r['source']}` |")
     return "\n".join(lines) + "\n"
 
 
@@ -211,8 +211,8 @@ def plot(path: str, table: list[dict]) -> None:
                 ax.errorbar(r["r_avg"], yi + 0.15,
                             xerr=[[r["r_avg"] - r["mean_lo"]], [r["mean_hi"] - r["r_avg"]]],
                             fmt="o", color="C0" if m != "c2e" else "C3", ms=5, capsize=2, lw=1.5)
-                if r["stand_in"]:
-                    ax.annotate(STAND_IN_MARK.strip(), (r["mean_hi"], yi + 0.15),
+                if r["substitute"]:
+                    ax.annotate(SUBSTITUTE_MARK.strip(), (r["mean_hi"], yi + 0.15),
                                 xytext=(3, -3), textcoords="offset points", fontsize=7)
             else:
                 ax.text(0.98, yi + 0.15, "not run", transform=ax.get_yaxis_transform(),

@@ -52,7 +52,7 @@ def test_bad_arguments_are_one_line_errors(tmp_path):
     assert table2.main(["campaigns=[nowhere]"]) == 2
 
 
-def _campaign_with_stand_in(tmp_path, keep_own: bool) -> str:
+def _campaign_with_substitute(tmp_path, keep_own: bool) -> str:
     """A copy of the Co-Comm campaign whose C2E-MARL cell is filed as `c2e_fast` (and, with
     keep_own, also as `c2e`): the manifest names the cell, the files are the committed ones."""
     import json
@@ -72,14 +72,14 @@ def _campaign_with_stand_in(tmp_path, keep_own: bool) -> str:
     return dst
 
 
-def test_a_stand_in_fills_a_missing_method_and_is_marked_everywhere(tmp_path):
+def test_a_substitute_fills_a_missing_method_and_is_marked_everywhere(tmp_path):
     """Co-TC's C2E-MARL may be the `c2e_fast` cell (issue 39): where a task has no `c2e`
     cell, its `c2e_fast` cell fills the row, with a mark and a footnote in both tables, a
-    stand_in column in the CSV, and PoI against it; where `c2e` exists, it wins."""
-    res = table2.build([_campaign_with_stand_in(tmp_path, keep_own=False)],
+    substitute column in the CSV, and PoI against it; where `c2e` exists, it wins."""
+    res = table2.build([_campaign_with_substitute(tmp_path, keep_own=False)],
                        str(tmp_path / "o"), reps=300, seed=0)
     row = {(r["task"], r["method"]): r for r in res["table"]}[("co_comm", "c2e")]
-    assert row["status"] == "done" and row["stand_in"] == "c2e_fast"
+    assert row["status"] == "done" and row["substitute"] == "c2e_fast"
     assert row["source"].endswith(os.path.join("co_comm", "c2e_fast"))
     md = open(tmp_path / "o" / "table2.md").read()
     readme = open(tmp_path / "o" / "readme_table.md").read()
@@ -88,11 +88,11 @@ def test_a_stand_in_fills_a_missing_method_and_is_marked_everywhere(tmp_path):
     for text in (md, readme):
         assert "† C2E-MARL on Co-Comm: `algo=c2e_fast`" in text
     assert "| Co-Comm † | MAAC |" in md
-    assert all(p["c2e_stand_in"] == "c2e_fast" for p in res["poi"])
+    assert all(p["c2e_substitute"] == "c2e_fast" for p in res["poi"])
     assert "c2e_fast" in open(tmp_path / "o" / "table2.csv").read()
     # the method's own cell first
-    res = table2.build([_campaign_with_stand_in(tmp_path / "x", keep_own=True)],
+    res = table2.build([_campaign_with_substitute(tmp_path / "x", keep_own=True)],
                        str(tmp_path / "p"), reps=300, seed=0)
     row = {(r["task"], r["method"]): r for r in res["table"]}[("co_comm", "c2e")]
-    assert row["stand_in"] == "" and row["source"].endswith(os.path.join("co_comm", "c2e"))
+    assert row["substitute"] == "" and row["source"].endswith(os.path.join("co_comm", "c2e"))
     assert "†" not in open(tmp_path / "p" / "table2.md").read()
