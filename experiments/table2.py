@@ -215,8 +215,8 @@ def plot(path: str, table: list[dict]) -> None:
                     ax.annotate(SUBSTITUTE_MARK.strip(), (r["mean_hi"], yi + 0.15),
                                 xytext=(3, -3), textcoords="offset points", fontsize=7)
             else:
-                ax.text(0.98, yi + 0.15, "not run", transform=ax.get_yaxis_transform(),
-                        ha="right", va="center", fontsize=7, color="0.5")
+                ax.text(0.02, yi + 0.15, "not run", transform=ax.get_yaxis_transform(),
+                        ha="left", va="center", fontsize=7, color="0.5")
         ax.set_title(paper_values.TASK_LABELS[t], fontsize=10)
         ax.set_xlabel("reward per step", fontsize=8)
         ax.grid(axis="x", lw=0.3)
