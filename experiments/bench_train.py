@@ -133,10 +133,15 @@ class _Prepared:
         self.updates = int(self.state.updates) - u0
         return self.walls[-1]
 
+    @property
+    def episodes(self) -> int:
+        """Episodes per chunk (all envs)."""
+        return self.n * self.cfg.n_envs
+
     def result(self) -> dict:
         """s_per_episode from the best timed chunk (other load only adds time)."""
         cfg, tr = self.cfg, self.tr
-        wall, episodes = min(self.walls), self.n * cfg.n_envs
+        wall, episodes = min(self.walls), self.episodes
         out = {"s_per_episode": wall / episodes, "updates_per_episode": self.updates / episodes,
                "warmup_s": self.warmup_s}
         if tr.learner.update_flops is not None:
@@ -169,7 +174,7 @@ def bench_against(task: str, variant: str, peer: _Prepared, extra=(), reps: int 
         peer_walls.append(peer.time_chunk())
         prep.time_chunk()
     out = prep.result()
-    peer_s = min(peer_walls) / (peer.n * peer.cfg.n_envs)
+    peer_s = min(peer_walls) / peer.episodes
     out["ratio_vs_peer"] = out["s_per_episode"] / peer_s
     return out
 
@@ -191,6 +196,12 @@ def devices_subprocess(task: str, extra=()) -> dict:
     return {k: v for k, v in res.items() if k != "train.peak_gflops"}
 
 
+def _record_fraction(res: dict, task: str, v: str, out: dict, peak: float) -> None:
+    """train.<task>.<v>.peak_fraction for K5, K1 and the baselines with analytic FLOPs."""
+    if "achieved_gflops" in out and v in ("K5", "K1", *BASELINES):
+        res[f"train.{task}.{v}.peak_fraction"] = out["achieved_gflops"] * 1e9 / peak
+
+
 def run(tasks=TASKS, variants=None, extra=(), devices_task: str | None = "rover_tower",
         jaxmarl: bool = True) -> dict:
     variants = default_variants() if variants is None else variants
@@ -209,7 +220,7 @@ def run(tasks=TASKS, variants=None, extra=(), devices_task: str | None = "rover_
             elif v == "K1" and k1 is not None:
                 for _ in range(2):
                     k1.time_chunk()
-                out = k1.result()
+                continue  # recorded after the pairings, from all its chunks
             else:
                 out = bench_variant(task, v, extra,
                                     reps=1 if "seeds" in v or "devices" in v else 2)
@@ -219,10 +230,11 @@ def run(tasks=TASKS, variants=None, extra=(), devices_task: str | None = "rover_
                 peak = max(peak, p2)
                 res["train.peak_gflops"] = peak / 1e9
                 res[f"train.{task}.K5.updates_per_episode"] = out["updates_per_episode"]
-            if "achieved_gflops" in out and v in ("K5", "K1", *BASELINES):
-                res[f"train.{task}.{v}.peak_fraction"] = out["achieved_gflops"] * 1e9 / peak
+            _record_fraction(res, task, v, out, peak)
         if k1 is not None:  # K1's best over all its chunks, the pairings' included
-            res[f"train.{task}.K1.s_per_episode"] = k1.result()["s_per_episode"]
+            out = k1.result()
+            res[f"train.{task}.K1.s_per_episode"] = out["s_per_episode"]
+            _record_fraction(res, task, "K1", out, peak)
     if devices_task:
         res.update(devices_subprocess(devices_task, extra))
     if jaxmarl:

@@ -65,10 +65,10 @@ def find_cells(campaigns: list[str]) -> dict[tuple[str, str], campaign_cells.Cel
         for c in campaign_cells.load_cells(d, man).values():
             if c.status == "done" and c.name == c.algo and c.summary is not None:
                 found.setdefault((c.task, c.algo), c)
-    for (task, m) in [(t, m) for t in TASKS for m in SUBSTITUTES]:
-        sub = found.get((task, SUBSTITUTES[m][0]))
-        if (task, m) not in found and sub is not None:
-            found[(task, m)] = sub  # the method's own cell first, its substitute else
+    for task in TASKS:
+        for m, (algo, _) in SUBSTITUTES.items():
+            if (task, m) not in found and (task, algo) in found:
+                found[(task, m)] = found[(task, algo)]  # the method's own cell first
     return found
 
 
@@ -105,10 +105,15 @@ def poi_rows(cells: dict, reps: int, seed: int) -> list[dict]:
     return out
 
 
+def _mark(substitute: str) -> str:
+    """SUBSTITUTE_MARK where a substitute's cell stands in, else nothing."""
+    return SUBSTITUTE_MARK if substitute else ""
+
+
 def _cell(r: dict) -> str:
     if r["status"] != "done":
         return "not run"
-    return f"{r['r_avg']:+.3f} ± {r['r_std']:.3f}" + (SUBSTITUTE_MARK if r["substitute"] else "")
+    return f"{r['r_avg']:+.3f} ± {r['r_std']:.3f}{_mark(r['substitute'])}"
 
 
 def _footnotes(table: list[dict]) -> list[str]:
@@ -164,14 +169,14 @@ def markdown(table: list[dict], poi: list[dict], reps: int) -> str:
               "|---|---|---|---|"]
     for p in poi:
         lines.append(f"| {paper_values.TASK_LABELS[p['task']]}"
-                     f"{SUBSTITUTE_MARK if p['c2e_substitute'] else ''} | {p['label']} | "
+                     f"{_mark(p['c2e_substitute'])} | {p['label']} | "
                      f"{p['poi']:.2f} [{p['poi_lo']:.2f}, {p['poi_hi']:.2f}] | "
                      f"{p['seeds_c2e']} vs {p['seeds_other']} |")
     lines += ["", "## Sources", "", "| task | method | cell |", "|---|---|---|"]
     for r in table:
         if r["status"] == "done":
             lines.append(f"| {paper_values.TASK_LABELS[r['task']]} | {r['label']}"
-                         f"{SUBSTITUTE_MARK if r['substitute'] else ''} | `{r['source']}` |")
+                         f"{_mark(r['substitute'])} | `{r['source']}` |")
     return "\n".join(lines) + "\n"
 
 

@@ -21,8 +21,12 @@ class _FakePrepared:
         self.walls.append(next(self._times))
         return self.walls[-1]
 
+    @property
+    def episodes(self):
+        return self.n * self.cfg.n_envs
+
     def result(self):
-        return {"s_per_episode": min(self.walls) / (self.n * self.cfg.n_envs)}
+        return {"s_per_episode": min(self.walls) / self.episodes}
 
 
 def test_ratio_comes_from_alternated_chunks_of_the_same_rounds(monkeypatch):
