@@ -135,7 +135,7 @@ def merge(run_dirs: list[str], out: str) -> dict:
     real_out = os.path.realpath(out)
     if any(os.path.realpath(d) == real_out for d in run_dirs):
         raise ConfigError(f"out={out!r}: is one of the shards; write the merge elsewhere")
-    _check_out(out)
+    check_out(out)
     shards = []
     for d in run_dirs:
         s = read_shard(d)
@@ -195,7 +195,7 @@ def merge(run_dirs: list[str], out: str) -> dict:
     return summary
 
 
-def _check_out(out: str) -> None:
+def check_out(out: str) -> None:
     """Refuse to write over anything but an earlier merge (never lose a run's results)."""
     if not os.path.exists(out):
         return

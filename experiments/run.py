@@ -1,8 +1,9 @@
 """The paper's experiments as resumable campaigns of `c2e_jax.train` runs.
 
     python -m experiments.run EXPERIMENT [budget=cpu] [tasks=[co_comm,...]] [algos=[c2e,...]]
-        [seeds=5] [out=runs/campaign_cpu] [plan=true] [fig7.K=[1,3,5]] [fig7.lr=[...]]
-        [fig7.dropout=[...]] [any other c2e_jax.train key=value, passed to every cell]
+        [seeds=5] [out=runs/campaign_cpu] [plan=true] [shards=true] [fig7.K=[1,3,5]]
+        [fig7.lr=[...]] [fig7.dropout=[...]] [any other c2e_jax.train key=value, passed to
+        every cell]
 
 EXPERIMENT (see `EXPERIMENTS`): ``table2`` (every method of the paper's Table 2 that is
 registered, incl. the three ablations, on the three tasks; also Fig. 3 and Fig. 4),
@@ -25,6 +26,13 @@ stderr shows cells done / total and an ETA from the finished cells' wall seconds
 (episode step x run). ``OUT/campaign.json`` records the experiments and their cells for
 `experiments.report`. Exit codes: 0 done, 2 bad arguments, 3 a cell diverged, 130
 interrupted.
+
+``shards=true`` trains each new cell of several seeds as one-seed shards, one after the
+other, in ``OUT/shards/<task>/<name>/s<S>`` (``seed=S seeds=1``, each resumable on its own),
+and merges them into the cell with `experiments.merge` once the last one has finished: a
+cell that runs longer than a session or a cluster job's time limit then loses at most one
+chunk of one shard. A cell already started whole continues whole. The shards keep their
+checkpoints for ``experiments.report checkpoints=[...]`` (Fig. 5, the GIF).
 """
 
 from __future__ import annotations
@@ -106,8 +114,8 @@ EXPERIMENTS: dict[str, dict] = {
 
 # keys the runner sets itself for every cell
 RESERVED = ("env", "algo", "resume", "resume_step")
-RUNNER_KEYS = ("budget", "tasks", "algos", "out", "plan", "quiet", "fig7.K", "fig7.lr",
-               "fig7.dropout")
+RUNNER_KEYS = ("budget", "tasks", "algos", "out", "plan", "quiet", "shards", "fig7.K",
+               "fig7.lr", "fig7.dropout")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -135,6 +143,7 @@ class Options:
     out: str
     plan_only: bool
     quiet: bool
+    shards: bool       # train new multi-seed cells as one-seed shards, then merge them
     grid: dict
     train: dict        # c2e_jax.train keys from the command line (passed to every cell)
     skipped: tuple     # default algos of the experiment that are not registered
@@ -234,8 +243,10 @@ def parse(argv: list[str]) -> Options:
     out = kv.pop("out", "") or f"runs/campaign_{budget}"
     plan_only = _bool("plan", kv.pop("plan")) if "plan" in kv else False
     quiet = _bool("quiet", kv.pop("quiet")) if "quiet" in kv else False
+    shards = _bool("shards", kv.pop("shards")) if "shards" in kv else False
     return Options(experiment=exp, budget=budget, tasks=tasks, algos=chosen, out=out,
-                   plan_only=plan_only, quiet=quiet, grid=grid, train=kv, skipped=skipped)
+                   plan_only=plan_only, quiet=quiet, shards=shards, grid=grid, train=kv,
+                   skipped=skipped)
 
 
 # ---------------------------------------------------------------------------- planning
@@ -316,6 +327,22 @@ def _fig7_cells(opts: Options, task: str) -> list[Cell]:
                                                             _fmt_list(opts.grid[field])},
                                 out=d)))
     return cells
+
+
+def shard_cells(cell: Cell, out: str) -> list[Cell]:
+    """The one-seed shards of a cell, ``out/shards/<task>/<name>/s<S>`` trained with the
+    cell's argv but ``seed=S seeds=1`` (S over the cell's seeds); [] for a one-seed cell."""
+    from c2e_jax.train.cli import parse_args
+
+    cfg = parse_args(list(cell.argv))
+    if cfg.seeds < 2:
+        return []
+    kv = dict(a.split("=", 1) for a in cell.argv)
+    return [dataclasses.replace(
+        cell, name=f"{cell.name}/s{s}",
+        argv=_argv(kv, seed=str(s), seeds="1",
+                   out=os.path.join(out, "shards", cell.task, cell.name, f"s{s}")))
+        for s in range(cfg.seed, cfg.seed + cfg.seeds)]
 
 
 # ---------------------------------------------------------------------------- status
@@ -442,6 +469,39 @@ def run_cell(cfg: TrainConfig, resume: bool, quiet: bool) -> dict:
     return train(cfg, resume=resume, quiet=quiet)
 
 
+def _units(opts: Options, cells: list[Cell], status: dict) -> dict[str, list[Cell]]:
+    """What trains each unfinished cell: {cell key: [the cell]} or, with shards=true and a
+    new cell of several seeds, {cell key: its one-seed shards}. Adds the shards' statuses
+    to ``status``."""
+    from experiments import merge
+
+    units = {}
+    for c in cells:
+        if status[c.key][0] == "done":
+            continue
+        shards = shard_cells(c, opts.out) if opts.shards and status[c.key][0] == "new" else []
+        if shards:
+            try:  # checked before anything trains: the merge must be able to write there
+                merge.check_out(_cell_dir(c))
+            except ConfigError as e:
+                raise ConfigError(f"cell {c.key}: shards=true cannot merge into it: {e}; "
+                                  "remove that directory or run without shards=true") from None
+        for sc in shards:
+            status[sc.key] = cell_status(sc)
+        units[c.key] = shards or [c]
+    return units
+
+
+def _merge_shards(cell: Cell, shards: list[Cell], log) -> dict:
+    """Merge a cell's finished shards into the cell's directory; returns its summary."""
+    from experiments import merge
+
+    summary = merge.merge([_cell_dir(sc) for sc in shards], _cell_dir(cell))
+    log(f"[campaign] merged {len(shards)} shards into {_cell_dir(cell)} (their checkpoints "
+        f"stay in {os.path.dirname(_cell_dir(shards[0]))})")
+    return summary
+
+
 def run(argv: list[str]) -> int:
     """Plan, validate and train the cells of one experiment; 0 done, 130 interrupted."""
     opts = parse(argv)
@@ -451,31 +511,34 @@ def run(argv: list[str]) -> int:
         log(f"[campaign] {opts.experiment}: not registered yet, skipped: "
             f"{', '.join(opts.skipped)}")
     status = {c.key: cell_status(c) for c in cells}
-    # validate every cell to train (config, memory, checkpoint compatibility) before any
-    todo = [(c, *resolve_cell(c, status[c.key][0])) for c in cells
-            if status[c.key][0] != "done"]
+    units = _units(opts, cells, status)
+    # validate every run to train (config, memory, checkpoint compatibility) before any
+    todo = [(u, *resolve_cell(u, status[u.key][0])) for us in units.values() for u in us
+            if status[u.key][0] != "done"]
     if opts.plan_only:
         from c2e_jax.train import cost
 
         total = 0.0
-        todo_cfg = {c.key: cfg for c, cfg, _ in todo}
-        for c in cells:
+        todo_cfg = {u.key: cfg for u, cfg, _ in todo}
+        for u in [u for c in cells for u in units.get(c.key, [c])]:
             est = None
-            if c.key in todo_cfg:
-                cfg = todo_cfg[c.key]
+            if u.key in todo_cfg:
+                cfg = todo_cfg[u.key]
                 est = cost.estimate_seconds(cfg)
-                if est is not None and status[c.key][0] != "new":
-                    done_ep = float((status[c.key][1] or {}).get("episodes_done") or 0)
+                if est is not None and status[u.key][0] != "new":
+                    done_ep = float((status[u.key][1] or {}).get("episodes_done") or 0)
                     est *= max(0.0, 1.0 - done_ep / max(cfg.num_iterations * cfg.n_envs, 1))
                 total += est or 0.0
             cost_s = f"~{cost.human(est):>9}" if est is not None else " " * 10
-            log(f"[plan] {c.key:<28} {status[c.key][0]:<6} {cost_s} " + " ".join(c.argv))
-        log(f"[plan] {len(todo)} of {len(cells)} cells to train, estimated ~{cost.human(total)}"
-            f" on {cost.REFERENCE}, one cell at a time (c2e_jax/train/cost.py; rough)")
+            log(f"[plan] {u.key:<28} {status[u.key][0]:<6} {cost_s} " + " ".join(u.argv))
+        log(f"[plan] {len(units)} of {len(cells)} cells to train"
+            + (f" ({len(todo)} runs: one-seed shards)" if len(todo) != len(units) else "")
+            + f", estimated ~{cost.human(total)} on {cost.REFERENCE}, one run at a time "
+            "(c2e_jax/train/cost.py; rough)")
         return 0
     update_manifest(opts, cells)
-    finished: list[tuple[float, float]] = []
-    done_keys = set()
+    finished: list[tuple[float, float]] = []  # (wall seconds, work) of every finished run
+    done_keys = set()                         # finished cells (not shards)
     for c in cells:
         st, s = status[c.key]
         if st == "done":
@@ -483,29 +546,44 @@ def run(argv: list[str]) -> int:
                                         ["train"])
             finished.append((float(s["wall_s"]), _work(cfg, s["episodes_done"])))
             done_keys.add(c.key)
+    trained = set()                           # runs finished in this call or before
 
     def remaining() -> float:
         tot = 0.0
-        for c, cfg, _ in todo:
-            if c.key not in done_keys:
-                prev = status[c.key][1] or {}
+        for u, cfg, _ in todo:
+            if u.key not in trained:
+                prev = status[u.key][1] or {}
                 tot += _work(cfg, max(cfg.total_episodes - prev.get("episodes_done", 0), 0))
         return tot
 
-    for c, cfg, resume in todo:
+    def merge_finished() -> None:
+        """Merge every sharded cell whose shards have all finished."""
+        for c in cells:
+            us = units.get(c.key, [c])
+            if c.key in done_keys or us == [c]:  # finished, or trained whole
+                continue
+            if all(u.key in trained or status[u.key][0] == "done" for u in us):
+                _merge_shards(c, us, log)
+                done_keys.add(c.key)
+
+    merge_finished()  # shards finished before (a merge killed before it wrote)
+    for u, cfg, resume in todo:
         verb = {"new": "training", "resume": "resuming", "extend": "extending"}[
-            status[c.key][0]]
+            status[u.key][0]]
         log(progress_line(opts.experiment, len(done_keys), len(cells),
-                          eta_seconds(finished, remaining()), f"{verb} {c.key}"))
+                          eta_seconds(finished, remaining()), f"{verb} {u.key}"))
         summary = run_cell(cfg, resume, opts.quiet)
         if summary.get("interrupted"):
-            log(f"[campaign] interrupted in {c.key} at episode {summary['episodes_done']}; "
+            log(f"[campaign] interrupted in {u.key} at episode {summary['episodes_done']}; "
                 "checkpoint written; re-run the same command to continue")
             return 130
-        done_keys.add(c.key)
-        prev = (status[c.key][1] or {}) if status[c.key][0] == "extend" else {}
+        trained.add(u.key)
+        if u.key in units:  # a cell trained whole (a shard's key is not a cell's)
+            done_keys.add(u.key)
+        prev = (status[u.key][1] or {}) if status[u.key][0] == "extend" else {}
         finished.append((float(summary["wall_s"]) - float(prev.get("wall_s", 0.0)),
                          _work(cfg, summary["episodes_done"] - prev.get("episodes_done", 0))))
+        merge_finished()
     log(progress_line(opts.experiment, len(done_keys), len(cells), 0.0, "all cells done"))
     if opts.experiment == "fig5":
         from experiments import report

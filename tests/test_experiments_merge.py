@@ -14,6 +14,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import re
 import shutil
 
 import numpy as np
@@ -209,3 +210,54 @@ def test_a_single_point_sweep_folds_into_the_learner(runs, tmp_path):
     with pytest.raises(ConfigError, match="zero and non-zero compile different programs"):
         merge.merge([a, copy_run(b, str(tmp_path / "cw"), config=cw_zero)],
                     str(tmp_path / "m"))
+
+
+def test_a_campaign_with_shards_true_trains_one_seed_shards_and_merges_them(
+        runs, tmp_path, capsys):
+    """``experiments.run ... shards=true``: the 3-seed cell trains as shards seed=S seeds=1
+    in OUT/shards/<task>/<name>/s<S>, merged into the cell when the last one finishes. Shard
+    s2 is the fixture's shard b (seed=2 seeds=1, the same compiled program run again), so
+    its rows are bitwise equal in the merge. A re-run trains nothing; a merge lost after
+    the shards finished is redone without training; a cell directory the merge could not
+    write to is refused before anything trains."""
+    out = str(tmp_path / "sharded")
+    args = ARGS + [f"out={out}", "shards=true"]
+    assert run.main(args + ["plan=true"]) == 0
+    err = capsys.readouterr().err
+    for s in range(3):
+        line = re.search(rf"\[plan\] co_comm/c2e_no_en_cl/s{s} +new .*", err).group(0)
+        assert f" seed={s}" in line and " seeds=1 " in line
+    assert "1 of 1 cells to train (3 runs: one-seed shards)" in err
+    assert run.main(args) == 0
+    err = capsys.readouterr().err
+    assert err.count("training co_comm/c2e_no_en_cl/s") == 3 and "merged 3 shards" in err
+
+    (cell,) = run.plan(run.parse(args))
+    status, summary = run.cell_status(cell)
+    assert status == "done" and summary["points"][0]["across_seeds"]["n_seeds"] == 3
+    cell_dir = os.path.join(out, "co_comm", "c2e_no_en_cl")
+    cfg = json.load(open(os.path.join(cell_dir, "config.json")))
+    assert [m["seeds"] for m in cfg["merged_from"]] == [[0], [1], [2]]
+    shard_dir = os.path.join(out, "shards", "co_comm", "c2e_no_en_cl")
+    assert all(run._has_checkpoint(os.path.join(shard_dir, f"s{s}")) for s in range(3))
+    strip = lambda rows: [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]
+    assert strip([r for r in rows_of(cell_dir) if r["seed"] == "2"]) == strip(rows_of(runs["b"]))
+
+    assert run.main(args) == 0                                  # nothing left to train
+    err = capsys.readouterr().err
+    assert "training" not in err and "1/1 cells done" in err
+    shutil.rmtree(cell_dir)                                     # the merge lost, shards kept
+    assert run.main(args) == 0
+    err = capsys.readouterr().err
+    assert "training" not in err and "merged 3 shards" in err
+    assert run.cell_status(cell)[0] == "done"
+
+    other = str(tmp_path / "other")                             # a directory it cannot merge into
+    os.makedirs(os.path.join(other, "co_comm", "c2e_no_en_cl"))
+    open(os.path.join(other, "co_comm", "c2e_no_en_cl", "notes.txt"), "w").write("mine")
+    assert run.main(ARGS + [f"out={other}", "shards=true"]) == 2
+    err = capsys.readouterr().err
+    assert "shards=true cannot merge into it" in err and "training" not in err
+    assert not os.path.exists(os.path.join(other, "shards"))
+    assert run.main(ARGS + [f"out={out}", "shards=maybe"]) == 2
+    assert "shards='maybe': expected true or false" in capsys.readouterr().err
