@@ -24,7 +24,9 @@ Fig. 5 and the GIF need a checkpoint. A cell merged from seed shards (`experimen
 or copied without ``checkpoints/`` (as committed under docs/results) has none: pass
 ``checkpoints=[SHARD_DIR,...]``, run directories of the cell's own shards that still hold
 their checkpoints (same env, algo and learner, seeds among the cell's, as many episodes).
-The first one matching a C2E cell stands in for it; its diagnostics are cached in the cell as
+The first one matching a C2E cell stands in for it (where none is given for a cell, its own
+shards from ``experiments.run shards=true``, ``DIR/shards/<task>/<name>/s<S>``, are looked
+up by themselves); its diagnostics are cached in the cell as
 ``fig5.json`` and ``evaluation.json`` (beside the GIF under ``report/``), so later reports
 keep them without the shard.
 
@@ -159,6 +161,32 @@ def stand_ins(cells: dict[str, CellData], checkpoints: list[str]) -> dict[str, s
     return found
 
 
+def campaign_shards(out: str, cells: dict[str, CellData]) -> dict[str, str]:
+    """{cell key: run dir} for the checkpoint-less C2E cells whose own shards, written by
+    ``experiments.run shards=true`` under ``out/shards/<task>/<name>/s<S>``, still hold
+    checkpoints: the first shard (by seed) that `stand_ins` accepts."""
+    from c2e_jax.train.checkpoint import steps
+
+    found: dict[str, str] = {}
+    for c in cells.values():
+        root = os.path.join(out, "shards", c.task, c.name)
+        if not os.path.isdir(root):
+            continue
+        shards = sorted((d for d in os.listdir(root) if d[:1] == "s" and d[1:].isdigit()),
+                        key=lambda d: int(d[1:]))
+        for d in (os.path.join(root, n) for n in shards):
+            if not steps(d):
+                continue
+            try:
+                match = stand_ins(cells, [d])
+            except ConfigError:
+                continue
+            if c.key in match:
+                found[c.key] = d
+                break
+    return found
+
+
 def _pick_c2e(cells: dict[str, CellData], task: str) -> CellData | None:
     c = cells.get(f"{task}/c2e")
     return c if c is not None and c.status != "missing" else None
@@ -190,6 +218,8 @@ def build(out: str, gif: bool = True, fig5: bool = True, reps: int = stats.REPS,
     man = load_campaign(out)
     cells = load_cells(out, man)
     sources = stand_ins(cells, list(checkpoints or []))
+    for key, d in campaign_shards(out, cells).items():
+        sources.setdefault(key, d)
     rep = os.path.join(out, "report")
     os.makedirs(rep, exist_ok=True)
     figures: dict = {}

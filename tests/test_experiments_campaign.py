@@ -216,6 +216,17 @@ def test_report_takes_fig5_and_gif_from_a_shard_with_checkpoints(baseline, tmp_p
 
     np.testing.assert_allclose(got["q_state"], ref["q_state"], rtol=1e-5, atol=1e-6)
 
+    # a shard where `experiments.run shards=true` writes it is found without checkpoints=
+    auto = str(tmp_path / "auto")
+    shutil.copytree(out, auto, ignore=shutil.ignore_patterns(
+        "checkpoints", "fig5.json", "evaluation.json", "report", "report.md"))
+    own = os.path.join(auto, "shards", "co_comm", "c2e", "s0")
+    shutil.copytree(shard, own, ignore=shutil.ignore_patterns("fig5.json", "evaluation.json"))
+    report.build(auto, reps=100, eval_episodes=2)
+    md = open(os.path.join(auto, "report.md")).read()
+    assert "## Skipped" not in md and "- co_comm/c2e: `DIR/shards/co_comm/c2e/s0`" in md
+    assert json.load(open(os.path.join(auto, "co_comm", "c2e", "fig5.json")))["run"] == own
+
 
 def test_rerun_skips_finished_cells(baseline, capsys, monkeypatch):
     out = baseline[0]
