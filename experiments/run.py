@@ -32,7 +32,7 @@ other, in ``OUT/shards/<task>/<name>/s<S>`` (``seed=S seeds=1``, each resumable 
 and merges them into the cell with `experiments.merge` once the last one has finished: a
 cell that runs longer than a session or a cluster job's time limit then loses at most one
 chunk of one shard. A cell already started whole continues whole. The shards keep their
-checkpoints for ``experiments.report checkpoints=[...]`` (Fig. 5, the GIF).
+checkpoints, where `experiments.report` finds them for Fig. 5 and the GIF.
 """
 
 from __future__ import annotations
