@@ -165,8 +165,6 @@ def campaign_shards(out: str, cells: dict[str, CellData]) -> dict[str, str]:
     """{cell key: run dir} for the checkpoint-less C2E cells whose own shards, written by
     ``experiments.run shards=true`` under ``out/shards/<task>/<name>/s<S>``, still hold
     checkpoints: the first shard (by seed) that `stand_ins` accepts."""
-    from c2e_jax.train.checkpoint import steps
-
     found: dict[str, str] = {}
     for c in cells.values():
         root = os.path.join(out, "shards", c.task, c.name)
@@ -175,9 +173,7 @@ def campaign_shards(out: str, cells: dict[str, CellData]) -> dict[str, str]:
         shards = sorted((d for d in os.listdir(root) if d[:1] == "s" and d[1:].isdigit()),
                         key=lambda d: int(d[1:]))
         for d in (os.path.join(root, n) for n in shards):
-            if not steps(d):
-                continue
-            try:
+            try:  # refused: no checkpoints, or not a shard of a checkpoint-less C2E cell
                 match = stand_ins(cells, [d])
             except ConfigError:
                 continue

@@ -538,20 +538,20 @@ def run(argv: list[str]) -> int:
         return 0
     update_manifest(opts, cells)
     finished: list[tuple[float, float]] = []  # (wall seconds, work) of every finished run
-    done_keys = set()                         # finished cells (not shards)
     for c in cells:
         st, s = status[c.key]
         if st == "done":
             cfg = TrainConfig.from_dict(outputs.read_json(os.path.join(_cell_dir(c), "config.json"))
                                         ["train"])
             finished.append((float(s["wall_s"]), _work(cfg, s["episodes_done"])))
-            done_keys.add(c.key)
-    trained = set()                           # runs finished in this call or before
+
+    def n_done() -> int:
+        return sum(status[c.key][0] == "done" for c in cells)
 
     def remaining() -> float:
         tot = 0.0
         for u, cfg, _ in todo:
-            if u.key not in trained:
+            if status[u.key][0] != "done":
                 prev = status[u.key][1] or {}
                 tot += _work(cfg, max(cfg.total_episodes - prev.get("episodes_done", 0), 0))
         return tot
@@ -560,31 +560,28 @@ def run(argv: list[str]) -> int:
         """Merge every sharded cell whose shards have all finished."""
         for c in cells:
             us = units.get(c.key, [c])
-            if c.key in done_keys or us == [c]:  # finished, or trained whole
+            if status[c.key][0] == "done" or us == [c]:  # finished, or trained whole
                 continue
-            if all(u.key in trained or status[u.key][0] == "done" for u in us):
-                _merge_shards(c, us, log)
-                done_keys.add(c.key)
+            if all(status[u.key][0] == "done" for u in us):
+                status[c.key] = ("done", _merge_shards(c, us, log))
 
     merge_finished()  # shards finished before (a merge killed before it wrote)
     for u, cfg, resume in todo:
         verb = {"new": "training", "resume": "resuming", "extend": "extending"}[
             status[u.key][0]]
-        log(progress_line(opts.experiment, len(done_keys), len(cells),
+        log(progress_line(opts.experiment, n_done(), len(cells),
                           eta_seconds(finished, remaining()), f"{verb} {u.key}"))
         summary = run_cell(cfg, resume, opts.quiet)
         if summary.get("interrupted"):
             log(f"[campaign] interrupted in {u.key} at episode {summary['episodes_done']}; "
                 "checkpoint written; re-run the same command to continue")
             return 130
-        trained.add(u.key)
-        if u.key in units:  # a cell trained whole (a shard's key is not a cell's)
-            done_keys.add(u.key)
         prev = (status[u.key][1] or {}) if status[u.key][0] == "extend" else {}
         finished.append((float(summary["wall_s"]) - float(prev.get("wall_s", 0.0)),
                          _work(cfg, summary["episodes_done"] - prev.get("episodes_done", 0))))
+        status[u.key] = ("done", summary)
         merge_finished()
-    log(progress_line(opts.experiment, len(done_keys), len(cells), 0.0, "all cells done"))
+    log(progress_line(opts.experiment, n_done(), len(cells), 0.0, "all cells done"))
     if opts.experiment == "fig5":
         from experiments import report
 
