@@ -68,6 +68,7 @@ READINGS: list[tuple[str, str, int, str]] = [
     ("5,000 episodes", "co_comm_5000/c2e", 0, "1l"),
     ("Rover-Tower, the default", "campaign_cpu_rover_tower/rover_tower/c2e", 0, "4"),
     ("Rover-Tower, 5,000 episodes", "rover_tower_5000/c2e", 0, "4"),
+    ("Rover-Tower, InfoNCE over 256 samples (c2e_fast)", "cb256_rover_tower/c2e_cb256", 0, "1x"),
 ]
 FIELDS = {
     "out": (str, "", "also write the markdown table to this file"),

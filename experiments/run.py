@@ -72,8 +72,9 @@ BUDGETS: dict[str, dict] = {
     # 3,000 ep ~ 6.5 h; K = 1 cells 5-10 min on co_comm, ~55 min measured on rover_tower
     # (docs/experiments.md). Co-TC: 1,000 episodes x 3 seeds, the least that says anything
     # (issue 39); its 500 x 5 of before left Co-TC's whole row at 12 h for half the
-    # episodes. At 1,000 x 3 the row costs ~14 h by the cost model (c2e 5.2 h; c2e_fast
-    # ~2.3 h). Well short of the paper (25K episodes).
+    # episodes. At 1,000 x 3 the row costs ~14 h by the cost model (c2e 5.2 h: the
+    # full-batch InfoNCE, since c2e_fast's 256 negatives cost reward on Rover-Tower,
+    # docs/results/cb256_rover_tower/). Well short of the paper (25K episodes).
     "cpu": {
         "episodes": {"co_comm": 3_000, "rover_tower": 3_000, "co_tc": 1_000},
         "seeds": {"co_comm": 5, "rover_tower": 5, "co_tc": 3},

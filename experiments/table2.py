@@ -45,12 +45,12 @@ FIELDS = {
 CSV_COLS = ["task", "method", "label", "status", "seeds", "episodes", "r_avg", "r_std",
             "mean_lo", "mean_hi", "paper_r_avg", "paper_r_std", "band", "source", "substitute"]
 # A method's cell may be a documented substitute where the method's own cell was not run on a
-# task (issue 39's decision: Co-TC's C2E-MARL at InfoNCE over 256 negatives, level with the
-# whole batch on Co-Comm). Marked with SUBSTITUTE_MARK and a footnote wherever it appears.
+# task (a CPU campaign that ran the cheaper InfoNCE only). Marked with SUBSTITUTE_MARK and a
+# footnote wherever it appears; our own Table 2 uses none (docs/decisions.md).
 SUBSTITUTES: dict[str, tuple[str, str]] = {
     "c2e": ("c2e_fast", "`algo=c2e_fast`: C2E-MARL with InfoNCE over 256 in-batch negatives "
-                        "instead of the whole batch (level with it on Co-Comm, "
-                        "docs/results/cb256_co_comm/)"),
+                        "instead of the whole batch (level with it on Co-Comm, behind it by "
+                        "0.33 on Rover-Tower: docs/results/cb256_*/)"),
 }
 SUBSTITUTE_MARK = " †"
 POI_COLS = ["task", "method", "label", "poi", "poi_lo", "poi_hi", "seeds_c2e", "seeds_other",
