@@ -60,8 +60,9 @@ def _algos() -> dict:
     algos["c2e_fast"] = Algo(
         "c2e_fast", LEARNER, VARIANTS["fast"],
         "C2E-MARL with InfoNCE over the first 256 samples of each batch instead of all 1,024 "
-        "(the in-batch negatives are quadratic in it): 2.3x faster per episode on a CPU, level "
-        "with algo=c2e on Co-Comm over 5 seeds")
+        "(the in-batch negatives are quadratic in it): 2.3x faster per episode on a CPU; level "
+        "with algo=c2e on Co-Comm over 5 seeds, behind it on Rover-Tower over 3 (+1.22 against "
+        "+1.55), so a quick look, not a substitute for it")
     return algos
 
 

@@ -83,7 +83,8 @@ class C2EConfig:
       target_mode: "random_min" (C2E-MARL), "min" (w/ Maxmin) or "mean" (w/ Average).
       batch_size: replay batch size B the trainer samples (the learner accepts any B).
       contrastive_batch: if set, only the first ``contrastive_batch`` samples of the batch
-        are used as anchors/positives/negatives of InfoNCE (saves the B^2 cost).
+        are used as anchors/positives/negatives of InfoNCE (saves the B^2 cost); a value of
+        at least B means the whole batch (so a preset's 256 also fits a smaller batch).
       entropy_in_discount: True = paper Eq. 8 ``y = r + g (Q - a log pi)``;
         False = MAAC ``y = r + g Q - a log pi``.
       bootstrap_masks: False skips drawing masks (equivalent to bootstrap_prob=1).
@@ -125,8 +126,8 @@ class C2EConfig:
         "mean (w/ Average)")
     batch_size: int = base.field(1024, "replay batch size B the trainer samples (MAAC: 1024)")
     contrastive_batch: int | None = base.field(
-        None, "InfoNCE over only the first this many samples of the batch (none = the whole "
-        "batch; the cost is quadratic in it)")
+        None, "InfoNCE over only the first this many samples of the batch (none, or a value "
+        ">= the batch, = the whole batch; the cost is quadratic in it)")
     entropy_in_discount: bool = base.field(
         True, "true = Eq. 8, y = r + gamma (Q - alpha log pi); false = MAAC, y = r + gamma Q - "
         "alpha log pi")
