@@ -78,6 +78,11 @@ def test_cost_estimate_is_printed_and_scales_with_the_run():
         e(small) - cost.COMPILE_S)
     k1 = e(parse_args(["env=co_comm", "episodes=600", "algo=c2e_no_en_cl"]))
     assert k1 < e(small)
+    # w/o En pays one member's InfoNCE (on Co-TC ~1.6 s per episode against 0.57 without)
+    tc = {a: e(parse_args(["env=co_tc", "episodes=600", f"algo={a}"]))
+          for a in ("c2e_no_en_cl", "c2e_no_en", "c2e_no_cl", "c2e", "c2e_fast")}
+    assert tc["c2e_no_en_cl"] < tc["c2e_no_en"] < tc["c2e"]
+    assert tc["c2e_no_cl"] < tc["c2e_fast"] < tc["c2e"]
     assert e(parse_args(["env=co_tc", "episodes=600"])) > e(parse_args(
         ["env=rover_tower", "episodes=600"])) > e(small)
     assert e(small, platform="gpu") is None

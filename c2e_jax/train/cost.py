@@ -10,7 +10,8 @@ docs/experiments.md), then scaled by
 * the number of runs (seeds x sweep points; vmapped runs cost about linearly on a CPU),
 * the update rate (updates per episode against MAAC's), for the update's share of the cost,
 * the batch size (the update's share scales about linearly),
-* K for the C2E family (between the K = 1 and K = 5 figures) and the InfoNCE batch,
+* K for the C2E family (between the K = 1 and K = 5 figures), plus InfoNCE per member and
+  linear in its share of the batch,
 
 plus about a minute of compilation. It has no figures for accelerators: on a GPU it returns
 None and the trainer says so.
@@ -50,13 +51,15 @@ def _family_seconds(costs: dict, learner_name: str, lcfg) -> float:
         full = costs["c2e_k5"]
         no_cl = costs["c2e_k5_no_cl"]
         k1 = costs["attention_k1"]
-        if cw > 0:
-            cb = getattr(lcfg, "contrastive_batch", None)
-            frac = 1.0 if cb is None else min(1.0, int(cb) / max(int(lcfg.batch_size), 1))
-            k5 = no_cl + (full - no_cl) * frac
-        else:
-            k5 = no_cl
-        return k1 + (k5 - k1) * (k - 1) / 4.0
+        # the ensemble without InfoNCE, between the K = 1 and K = 5 figures
+        ensemble = k1 + (no_cl - k1) * (k - 1) / 4.0
+        if cw <= 0:
+            return ensemble
+        # InfoNCE: (full - no_cl) for five members at the whole batch, per member and
+        # linear in the share of the batch it uses (w/o En pays one member's)
+        cb = getattr(lcfg, "contrastive_batch", None)
+        frac = 1.0 if cb is None else min(1.0, int(cb) / max(int(lcfg.batch_size), 1))
+        return ensemble + (full - no_cl) * frac * k / 5.0
     if learner_name in ("iql", "vdn", "qmix"):
         return costs["value"]
     return costs.get(learner_name, costs["attention_k1"])
