@@ -26,9 +26,10 @@ S_PER_EPISODE: dict[str, dict[str, float]] = {
     # the campaign_cpu_co_comm cells; baselines from the same campaign (alone)
     "co_comm": {"c2e_k5": 0.31, "c2e_k5_no_cl": 0.25, "attention_k1": 0.05,
                 "maddpg": 0.016, "mad3pg": 0.022, "value": 0.010, "mmd_mix": 0.023},
-    # rover_tower: K5 bench 7.74 s/episode at 5 seeds, one-seed shards 1.3-1.8; maac 5
-    # seeds ~55 min per 3,000 episodes; value-based cells from campaign_cpu_rover_tower
-    "rover_tower": {"c2e_k5": 1.55, "c2e_k5_no_cl": 0.93, "attention_k1": 0.22,
+    # rover_tower: K5 bench 7.74 s/episode at 5 seeds, one-seed shards 1.3-1.8; w/o CL
+    # one-seed shard 0.55 (1,652 s alone); maac 5 seeds ~55 min per 3,000 episodes;
+    # value-based cells from campaign_cpu_rover_tower
+    "rover_tower": {"c2e_k5": 1.55, "c2e_k5_no_cl": 0.55, "attention_k1": 0.22,
                     "maddpg": 0.17, "mad3pg": 0.22, "value": 0.023, "mmd_mix": 0.05},
     # co_tc: K5 bench 30.8 s/episode at 5 seeds, K1 0.57; maddpg 0.88x and mad3pg 1.12x
     # of K1 at 1 seed after the split critic (bench_train, docs/benchmarks.md);
