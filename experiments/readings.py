@@ -70,8 +70,8 @@ READINGS: list[tuple[str, str, int, str]] = [
     ("Rover-Tower, 5,000 episodes", "rover_tower_5000/c2e", 0, "4"),
     ("Rover-Tower, w/o CL: the ensemble alone", "campaign_cpu_rover_tower/rover_tower/c2e_no_cl",
      0, "4"),
-    ("Rover-Tower, w/o En: one critic with InfoNCE", "campaign_cpu_rover_tower/rover_tower/c2e_no_en",
-     0, "4"),
+    ("Rover-Tower, w/o En: one critic with InfoNCE",
+     "campaign_cpu_rover_tower/rover_tower/c2e_no_en", 0, "4"),
     ("Rover-Tower, InfoNCE over 256 samples (c2e_fast)", "cb256_rover_tower/c2e_cb256", 0, "1x"),
 ]
 FIELDS = {
