@@ -36,6 +36,7 @@ ONE_CRITIC = {
     ("co_comm", 100, 5004): ["co_comm_5000/c2e_no_en_cl", "co_comm_5000/c2e_no_en_cl_s0-2"],
     ("rover_tower", 100, 3000): ["campaign_cpu_rover_tower/rover_tower/c2e_no_en_cl"],
     ("rover_tower", 100, 5004): ["rover_tower_5000/c2e_no_en_cl"],
+    ("co_tc", 100, 1008): ["campaign_cpu_co_tc/co_tc/c2e_no_en_cl"],
 }
 # (name, run dir under docs/results, sweep point, log section)
 READINGS: list[tuple[str, str, int, str]] = [
@@ -73,6 +74,10 @@ READINGS: list[tuple[str, str, int, str]] = [
     ("Rover-Tower, w/o En: one critic with InfoNCE",
      "campaign_cpu_rover_tower/rover_tower/c2e_no_en", 0, "4"),
     ("Rover-Tower, InfoNCE over 256 samples (c2e_fast)", "cb256_rover_tower/c2e_cb256", 0, "1x"),
+    ("Co-TC, w/o En: one critic with InfoNCE", "campaign_cpu_co_tc/co_tc/c2e_no_en", 0,
+     "Table 2"),
+    ("Co-TC, w/o CL: the ensemble alone", "campaign_cpu_co_tc/co_tc/c2e_no_cl", 0,
+     "Table 2"),
 ]
 FIELDS = {
     "out": (str, "", "also write the markdown table to this file"),
@@ -140,6 +145,11 @@ def rows(reps: int = 50_000) -> list[dict]:
     return out
 
 
+def _log(section: str) -> str:
+    """A numbered log section as "§1g"; a named one ("Table 2") as it is."""
+    return f"§{section}" if section[:1].isdigit() else section
+
+
 def _seeds(s: list[int]) -> str:
     return f"{s[0]}-{s[-1]}" if s == list(range(s[0], s[-1] + 1)) and len(s) > 1 else ",".join(
         map(str, s))
@@ -154,7 +164,7 @@ def markdown(table: list[dict]) -> str:
             f"| {r['reading']} | `{r['command']}` | {r['task']} | {_seeds(r['seeds'])} | "
             f"{r['episodes']:,} | {r['r_avg']:+.3f} ± {r['r_std']:.3f} | "
             f"{r['one_critic']:+.3f} ± {r['one_critic_std']:.3f} | {r['poi']:.2f} "
-            f"[{r['poi_lo']:.2f}, {r['poi_hi']:.2f}] | {r['verdict']} | §{r['section']} |")
+            f"[{r['poi_lo']:.2f}, {r['poi_hi']:.2f}] | {r['verdict']} | {_log(r['section'])} |")
     return "\n".join(lines) + "\n"
 
 
