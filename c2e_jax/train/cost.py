@@ -31,10 +31,10 @@ S_PER_EPISODE: dict[str, dict[str, float]] = {
     # value-based cells from campaign_cpu_rover_tower
     "rover_tower": {"c2e_k5": 1.55, "c2e_k5_no_cl": 0.55, "attention_k1": 0.22,
                     "maddpg": 0.17, "mad3pg": 0.22, "value": 0.023, "mmd_mix": 0.05},
-    # co_tc: K5 one-seed shard 3.7 s/episode alone (its first 240 episodes); K1 0.57; w/o
-    # CL one-seed shard 1.72 (1,736 s alone for 1,008 episodes); maddpg 0.88x and mad3pg 1.12x of K1 at 1 seed
-    # after the split critic (bench_train, docs/benchmarks.md); value-based scaled from
-    # rover_tower by the K1 ratio
+    # co_tc: K5 one-seed shard 3.7 s/episode alone (its first 240 episodes); K1 0.57;
+    # w/o CL one-seed shard 1.72 (1,736 s alone for 1,008 episodes); maddpg 0.88x and
+    # mad3pg 1.12x of K1 at 1 seed after the split critic (bench_train,
+    # docs/benchmarks.md); value-based scaled from rover_tower by the K1 ratio
     "co_tc": {"c2e_k5": 3.7, "c2e_k5_no_cl": 1.72, "attention_k1": 0.57,
               "maddpg": 0.50, "mad3pg": 0.64, "value": 0.06, "mmd_mix": 0.13},
 }
