@@ -11,7 +11,8 @@ the seeds, the episodes, r_avg ± std over those seeds, one critic's r_avg ± st
 seeds, the probability that the reading beats one critic (ties count one half) with its
 stratified-bootstrap 95% CI, and a verdict from that CI: ``ahead`` (lower bound above 0.5),
 ``behind`` (upper bound below 0.5), else ``level`` (inside the noise over seeds). The
-section is where docs/results/reproduction.md's log discusses it.
+section is where docs/results/reproduction.md discusses it: a numbered log section ("1g",
+printed "§1g") or a section's title ("What Table 2 shows").
 """
 
 from __future__ import annotations
@@ -75,9 +76,9 @@ READINGS: list[tuple[str, str, int, str]] = [
      "campaign_cpu_rover_tower/rover_tower/c2e_no_en", 0, "4"),
     ("Rover-Tower, InfoNCE over 256 samples (c2e_fast)", "cb256_rover_tower/c2e_cb256", 0, "1x"),
     ("Co-TC, w/o En: one critic with InfoNCE", "campaign_cpu_co_tc/co_tc/c2e_no_en", 0,
-     "Table 2"),
+     "What Table 2 shows"),
     ("Co-TC, w/o CL: the ensemble alone", "campaign_cpu_co_tc/co_tc/c2e_no_cl", 0,
-     "Table 2"),
+     "What Table 2 shows"),
 ]
 FIELDS = {
     "out": (str, "", "also write the markdown table to this file"),
@@ -146,7 +147,7 @@ def rows(reps: int = 50_000) -> list[dict]:
 
 
 def _log(section: str) -> str:
-    """A numbered log section as "§1g"; a named one ("Table 2") as it is."""
+    """A numbered log section as "§1g"; a section's title as it is."""
     return f"§{section}" if section[:1].isdigit() else section
 
 
